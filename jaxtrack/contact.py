@@ -1,0 +1,69 @@
+"""Tensionless contact laws for the track-subgrade interface (paper Eqs. 7, 12).
+
+A law maps the compression ``g = Z_b - Z_0`` (m, positive when the base presses
+into the settled subgrade) to the spring's engagement. Each law also gives its
+linearisation ``s(g) ~ H g + r`` about a state, which is what the static fixed
+point and its implicit derivative use:
+
+* ``ExactContact``: the paper's step function, ``s(g) = max(g, 0)``.
+* ``SmoothContact(width)``: ``s(g) = width * softplus(g / width)``, smooth and
+  never negative (still tensionless); it tends to ``ExactContact`` as the width
+  goes to 0 with an error of at most ``width * ln 2`` in ``s``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ._pytree import check_positive, pytree_dataclass
+
+__all__ = ["ExactContact", "SmoothContact", "DEFAULT_SMOOTH_WIDTH"]
+
+# 1 um: 60x smaller than the 0.06 mm far-field subgrade compression under the
+# track's weight, so the smooth law's force at zero gap (k3 * width * ln 2 =
+# 62 N per spring) is ~1 % of the far-field spring force.
+DEFAULT_SMOOTH_WIDTH = 1.0e-6
+
+
+@pytree_dataclass
+class ExactContact:
+    """Step-function contact: engaged when compressed, free otherwise."""
+
+    def engagement(self, g):
+        return jnp.where(g > 0, 1.0, 0.0).astype(jnp.result_type(g))
+
+    def compression(self, g):
+        return jnp.maximum(g, 0.0)
+
+    def linearise(self, g):
+        return self.engagement(g), jnp.zeros_like(g)
+
+
+@pytree_dataclass
+class SmoothContact:
+    """Softplus contact of the given ``width`` (m)."""
+
+    width: float = DEFAULT_SMOOTH_WIDTH
+
+    def __post_init__(self):
+        check_positive("SmoothContact.width", self.width, "m")
+
+    def engagement(self, g):
+        return jax.nn.sigmoid(g / self.width)
+
+    def compression(self, g):
+        return self.width * jax.nn.softplus(g / self.width)
+
+    def linearise(self, g):
+        h = self.engagement(g)
+        return h, self.compression(g) - h * g
+
+
+def contact_law(name: str, width: float = DEFAULT_SMOOTH_WIDTH):
+    """``"exact"`` or ``"smooth"`` (the CLI's ``--contact``) as a law."""
+    if name == "exact":
+        return ExactContact()
+    if name == "smooth":
+        return SmoothContact(width)
+    raise ValueError(f"contact must be 'exact' or 'smooth'; got {name!r}")

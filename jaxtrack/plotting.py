@@ -1,0 +1,90 @@
+"""Figures in the style of the paper's (mm, kN, m at the axes). Matplotlib, no display."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .static import StaticResult, rail_deflection_at  # noqa: E402
+
+__all__ = ["plot_static_deflections", "plot_static_forces"]
+
+
+def _unsupported_spans(x, contact):
+    free = np.asarray(contact) < 0.5
+    spans, start = [], None
+    for i, f in enumerate(free):
+        if f and start is None:
+            start = i
+        if (not f or i == len(free) - 1) and start is not None:
+            stop = i if f else i - 1
+            spans.append((x[max(start - 1, 0)], x[min(stop + 1, len(x) - 1)]))
+            start = None
+    return spans
+
+
+def _window(settlement, track, margin=15.0):
+    section = getattr(settlement, "section", None)
+    if section is None:
+        return track.x_start, track.x_end
+    return float(section[0]) - margin, float(section[1]) + margin
+
+
+def plot_static_deflections(result: StaticResult, track, settlement, path):
+    """Fig. 10: rail, slab and base deflection and the settled subgrade; voids shaded."""
+    lo, hi = _window(settlement, track)
+    x = np.linspace(lo, hi, 1201)
+    xb = np.asarray(result.x_base)
+    sel = (xb >= lo) & (xb <= hi)
+    fig, (ax, axz) = plt.subplots(2, 1, figsize=(8, 6.5), height_ratios=[2, 1])
+    for a, zoom in ((ax, False), (axz, True)):
+        a.plot(x, 1e3 * np.asarray(rail_deflection_at(result, track, settlement, x)), label="rail")
+        label = "slab"
+        for xs, zs in zip(np.asarray(result.x_slab), np.asarray(result.z_slab)):
+            if xs[-1] >= lo and xs[0] <= hi:
+                a.plot(xs, 1e3 * zs, color="C1", label=label)
+                label = None
+        a.plot(xb[sel], 1e3 * np.asarray(result.z_base)[sel], color="C2", label="base")
+        a.plot(xb[sel], 1e3 * np.asarray(result.settlement)[sel], "k--", label="subgrade (settled)")
+        for a0, a1 in _unsupported_spans(xb, result.contact):
+            if a1 >= lo and a0 <= hi:
+                a.axvspan(a0, a1, color="tab:blue", alpha=0.15, lw=0)
+        a.invert_yaxis()  # z positive downward, drawn downward
+        a.set_xlim(lo, hi)
+        a.grid(alpha=0.3)
+        a.set_ylabel("deflection (mm, down +)")
+        if zoom:
+            a.set_ylim(0.3, -0.1)
+            a.set_title("detail near the surface: arched track beside the section", fontsize=9)
+    handles, labels = ax.get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    ax.legend(uniq.values(), uniq.keys(), loc="lower right")
+    ax.set_title("Track settled under self-weight (shaded: unsupported by the subgrade)")
+    axz.set_xlabel("x (m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_static_forces(result: StaticResult, track, settlement, path):
+    """Fig. 11: fastener (rail-slab) and subgrade (track-subgrade) spring forces."""
+    lo, hi = _window(settlement, track)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    xr, xb = np.asarray(result.x_rail), np.asarray(result.x_base)
+    a1.plot(xr, 1e-3 * np.asarray(result.fastener_force), ".-", ms=3)
+    a1.set_ylabel("fastener force (kN)")
+    a1.set_title("Rail-slab contact force (compression +)")
+    a2.plot(xb, 1e-3 * np.asarray(result.subgrade_force), ".-", ms=3, color="C2")
+    a2.set_ylabel("subgrade force (kN)")
+    a2.set_title("Track-subgrade contact force per spring")
+    a2.set_xlabel("x (m)")
+    for a in (a1, a2):
+        a.axhline(0, color="k", lw=0.6)
+        a.grid(alpha=0.3)
+        a.set_xlim(lo, hi)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

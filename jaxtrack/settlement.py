@@ -1,0 +1,141 @@
+"""Subgrade settlement profiles Z_0(x) (m, positive downward).
+
+Each profile is a pytree whose parameters are leaves, so a profile can be
+differentiated, vmapped over and jitted. ``section`` gives the extent of the
+settled region, used to check that it lies on the track.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._pytree import _concrete, check_finite, check_positive, check_range, pytree_dataclass, static
+
+__all__ = [
+    "CosineSettlement",
+    "SettlementSum",
+    "FreeFormSettlement",
+    "UniformSettlement",
+    "check_on_track",
+]
+
+
+@pytree_dataclass
+class CosineSettlement:
+    """Paper Eq. 19: ``A/2 (1 - cos(2 pi (x - x_s) / s))`` over one wavelength, 0 elsewhere.
+
+    ``centre`` is the middle of the section ``[centre - s/2, centre + s/2]``;
+    the profile and its slope are continuous at the section ends, so it is
+    differentiable in all three parameters.
+    """
+
+    amplitude: float = 0.010  # m
+    wavelength: float = 10.0  # m
+    centre: float = 70.0  # m
+
+    def __post_init__(self):
+        check_range("CosineSettlement.amplitude", self.amplitude, 0.0, unit="m")
+        check_positive("CosineSettlement.wavelength", self.wavelength, "m")
+        check_finite("CosineSettlement.centre", self.centre, "m")
+
+    def __call__(self, x):
+        u = (x - self.centre) / self.wavelength
+        inside = jnp.abs(u) < 0.5
+        # where() on the argument too, so the gradient outside the section is 0, not NaN*0
+        u_in = jnp.where(inside, u, 0.0)
+        return jnp.where(inside, 0.5 * self.amplitude * (1.0 + jnp.cos(2.0 * jnp.pi * u_in)), 0.0)
+
+    @property
+    def section(self):
+        return (self.centre - 0.5 * self.wavelength, self.centre + 0.5 * self.wavelength)
+
+
+@pytree_dataclass
+class SettlementSum:
+    """The sum of several profiles."""
+
+    parts: tuple
+
+    def __call__(self, x):
+        return sum(p(x) for p in self.parts)
+
+    @property
+    def section(self):
+        ends = [p.section for p in self.parts]
+        return (min(e[0] for e in ends), max(e[1] for e in ends))
+
+    @property
+    def centre(self):
+        lo, hi = self.section
+        return 0.5 * (lo + hi)
+
+
+@pytree_dataclass
+class FreeFormSettlement:
+    """Piecewise-linear settlement over the window ``[start, stop]``.
+
+    ``values`` (m) are taken at ``len(values)`` equally spaced interior nodes;
+    the profile is zero at and beyond the window ends, so it is continuous.
+    """
+
+    values: jnp.ndarray
+    start: float = static(60.0)
+    stop: float = static(80.0)
+
+    def __post_init__(self):
+        check_finite("FreeFormSettlement.values", self.values, "m")
+        if self.stop <= self.start:
+            raise ValueError(
+                f"FreeFormSettlement window must have stop > start; got [{self.start}, {self.stop}] m"
+            )
+        arr = _concrete(self.values)
+        if arr is not None and arr.ndim != 1:
+            raise ValueError(f"FreeFormSettlement.values must be 1-D; got shape {arr.shape}")
+
+    @property
+    def nodes(self):
+        n = np.shape(self.values)[-1]
+        return np.linspace(self.start, self.stop, n + 2)
+
+    def __call__(self, x):
+        v = jnp.concatenate([jnp.zeros(1), jnp.asarray(self.values), jnp.zeros(1)])
+        return jnp.interp(x, jnp.asarray(self.nodes), v, left=0.0, right=0.0)
+
+    @property
+    def section(self):
+        return (self.start, self.stop)
+
+    @property
+    def centre(self):
+        return 0.5 * (self.start + self.stop)
+
+
+@pytree_dataclass
+class UniformSettlement:
+    """The same settlement everywhere, track ends included (a rigid lowering)."""
+
+    depth: float = 0.0
+
+    def __post_init__(self):
+        check_finite("UniformSettlement.depth", self.depth, "m")
+
+    def __call__(self, x):
+        return jnp.full(jnp.shape(x), self.depth, dtype=jnp.result_type(self.depth, x))
+
+    section = None
+
+
+def check_on_track(settlement, track) -> None:
+    """Raise unless the settled section lies inside the track, clear of its ends."""
+    section = getattr(settlement, "section", None)
+    if section is None:
+        return
+    lo, hi = (_concrete(v) for v in section)
+    if lo is None or hi is None:
+        return
+    if lo < track.x_start or hi > track.x_end:
+        raise ValueError(
+            f"settlement section [{float(lo):g}, {float(hi):g}] m must lie on the track, "
+            f"within [{track.x_start:g}, {track.x_end:g}] m"
+        )

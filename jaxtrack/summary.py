@@ -1,0 +1,107 @@
+"""Scalar read-outs of results, in SI, and the summaries the CLI writes (mm, kN)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .static import StaticResult, rail_deflection_at
+from .track import Track
+
+__all__ = ["unsupported_length", "far_field_mask", "static_summary", "STATIC_KEYS"]
+
+STATIC_KEYS = (
+    "rail_centre_deflection_mm",
+    "slab_centre_deflection_mm",
+    "base_centre_deflection_mm",
+    "max_gap_mm",
+    "centre_unsupported_length_m",
+    "far_fastener_force_kN",
+    "far_subgrade_force_kN",
+    "max_fastener_force_kN",
+    "min_fastener_force_kN",
+    "max_subgrade_force_kN",
+    "contact_iterations",
+)
+
+# a spring is "far" when it is this far from the settled section and from the track ends
+FAR_DISTANCE = 20.0  # m
+
+
+def unsupported_length(result: StaticResult, x_centre: float) -> float:
+    """Length (m) of the unsupported region that contains ``x_centre``.
+
+    Its ends are the zero crossings of ``Z_b - Z_0``, interpolated linearly
+    between the last unsupported and the first supported subgrade node.
+    """
+    x = np.asarray(result.x_base)
+    g = np.asarray(result.z_base - result.settlement)
+    i = int(np.argmin(np.abs(x - x_centre)))
+    if g[i] > 0:
+        return 0.0
+    left = i
+    while left > 0 and g[left - 1] <= 0:
+        left -= 1
+    right = i
+    while right < x.size - 1 and g[right + 1] <= 0:
+        right += 1
+
+    def crossing(a, b):  # a unsupported, b supported
+        return x[a] + (x[b] - x[a]) * (-g[a]) / (g[b] - g[a])
+
+    lo = crossing(left, left - 1) if left > 0 else x[0]
+    hi = crossing(right, right + 1) if right < x.size - 1 else x[-1]
+    return float(hi - lo)
+
+
+def far_field_mask(track: Track, x, section) -> np.ndarray:
+    """Springs in whole slab periods at least ``FAR_DISTANCE`` from the section and the ends.
+
+    Averaging over whole periods removes the ripple that the slab joints put
+    on the spring forces.
+    """
+    geo = track.geometry
+    half = 0.5 * track.slab_period
+    lo, hi = section if section is not None else (np.inf, -np.inf)
+    keep = np.zeros(np.shape(x), bool)
+    for c in geo.slab_centre:
+        a, b = c - half, c + half
+        if a - geo.x_start < FAR_DISTANCE or geo.x_end - b < FAR_DISTANCE:
+            continue
+        if b > lo - FAR_DISTANCE and a < hi + FAR_DISTANCE:
+            continue
+        keep |= (x > a) & (x <= b)
+    if not keep.any():
+        raise ValueError(
+            f"the track is too short for a far field: no whole slab period lies "
+            f"{FAR_DISTANCE:g} m from both the settled section and the track ends"
+        )
+    return keep
+
+
+def static_summary(result: StaticResult, track: Track, settlement) -> dict:
+    """The numbers of ``static.json`` (mm, kN, m; forces compression positive)."""
+    section = getattr(settlement, "section", None)
+    if section is not None:
+        centre = float(0.5 * (section[0] + section[1]))
+    else:
+        centre = 0.5 * (track.x_start + track.x_end)
+    x_base = np.asarray(result.x_base)
+    x_slab = np.asarray(result.x_slab)
+    i_base = int(np.argmin(np.abs(x_base - centre)))
+    i_slab = np.unravel_index(np.argmin(np.abs(x_slab - centre)), x_slab.shape)
+    f1 = np.asarray(result.fastener_force)
+    f3 = np.asarray(result.subgrade_force)
+    out = {
+        "rail_centre_deflection_mm": float(rail_deflection_at(result, track, settlement, centre)) * 1e3,
+        "slab_centre_deflection_mm": float(result.z_slab[i_slab]) * 1e3,
+        "base_centre_deflection_mm": float(result.z_base[i_base]) * 1e3,
+        "max_gap_mm": float(np.max(result.gap)) * 1e3,
+        "centre_unsupported_length_m": unsupported_length(result, centre),
+        "far_fastener_force_kN": float(np.mean(f1[far_field_mask(track, np.asarray(result.x_rail), section)])) * 1e-3,
+        "far_subgrade_force_kN": float(np.mean(f3[far_field_mask(track, x_base, section)])) * 1e-3,
+        "max_fastener_force_kN": float(np.max(f1)) * 1e-3,
+        "min_fastener_force_kN": float(np.min(f1)) * 1e-3,
+        "max_subgrade_force_kN": float(np.max(f3)) * 1e-3,
+        "contact_iterations": int(result.iterations),
+    }
+    return out

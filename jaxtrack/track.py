@@ -1,0 +1,221 @@
+"""The CRTS I slab track, half track for one rail (paper Table 2, Fig. 7).
+
+Three layers: a continuous rail on discrete fasteners, free-free slabs that are
+not connected to each other, and one continuous concrete base, joined by
+fastener and CA-mortar spring-dampers and resting on a tensionless Winkler
+subgrade. Values the paper does not give are named defaults; ``ASSUMED``
+lists each with its source, and the README repeats the table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import numpy as np
+
+from ._pytree import check_positive, check_range, pytree_dataclass, static
+
+__all__ = ["Track", "TrackGeometry", "ASSUMED"]
+
+# Every number below that Table 2 does not give, with where it comes from.
+ASSUMED = {
+    "slab_half_width": ("1.2 m", "CRTS I slab P4962 is 2.4 m wide; half track for one rail"),
+    "slab_thickness": ("0.19 m", "CRTS I slab P4962: 4962 x 2400 x 190 mm"),
+    "slab_period": ("5.0 m", "4.95 m slab (Table 2) + 0.05 m joint; 8 fasteners per slab"),
+    "mortar_thickness": ("0.05 m", "CRTS I CA mortar layer, nominal 50 mm"),
+    "mortar_per_slab": ("15", "mortar springs on the 0.3125 m subgrade grid under each slab"),
+    "base_half_width": ("1.5 m", "CRTS I base on subgrade 3.0 m wide; half track"),
+    "base_thickness": ("0.30 m", "CRTS I concrete base on subgrade, 300 mm"),
+    "grid_spacing": ("0.3125 m", "half the fastener spacing, so fasteners sit on mortar nodes"),
+    "n_slabs": ("30 (150 m)", "long enough that the simply supported ends do not reach the section"),
+    "x_start": ("2.5 m", "puts a slab centre on the default settlement centre x = 70 m"),
+    "g": ("9.81 m/s^2", "standard gravity"),
+}
+
+
+class TrackGeometry(NamedTuple):
+    """Node coordinates (m, absolute) and how the layers' nodes line up."""
+
+    x_start: float
+    x_end: float
+    x_rail: np.ndarray  # (N,) fastener positions = rail nodes
+    x_slab: np.ndarray  # (n_slabs, N2) mortar nodes on each slab
+    slab_centre: np.ndarray  # (n_slabs,)
+    x_base: np.ndarray  # (M,) subgrade nodes on the base, ends excluded
+    fastener_slab_node: np.ndarray  # (N,) flat index into x_slab under each fastener
+    slab_base_node: np.ndarray  # (n_slabs * N2,) index into x_base under each mortar node
+
+
+@pytree_dataclass
+class Track:
+    """CRTS I slab track, half track under one rail. SI units, z positive downward.
+
+    Physical values are pytree leaves (differentiable); counts and the
+    longitudinal layout are static, since they fix the array shapes.
+    """
+
+    # rail (Table 2)
+    rail_E: float = 2.059e11  # Pa
+    rail_I: float = 3.217e-5  # m^4
+    rail_mass: float = 60.64  # kg/m
+    fastener_stiffness: float = 3.0e7  # N/m per fastener (k1)
+    fastener_damping: float = 2.5e4  # N s/m per fastener (c1)
+    # slabs
+    slab_E: float = 3.6e10  # Pa
+    slab_density: float = 2500.0  # kg/m^3
+    slab_half_width: float = 1.2  # m, assumed
+    slab_thickness: float = 0.19  # m, assumed
+    # CA mortar
+    mortar_E: float = 3.0e8  # Pa
+    mortar_thickness: float = 0.05  # m, assumed
+    # concrete base
+    base_E: float = 3.25e10  # Pa
+    base_density: float = 2500.0  # kg/m^3
+    base_half_width: float = 1.5  # m, assumed
+    base_thickness: float = 0.30  # m, assumed
+    # subgrade
+    subgrade_modulus: float = 1.9e8  # Pa/m (Table 2)
+    subgrade_damping: float = 1.0e5  # N s/m per subgrade spring (c3, Table 2)
+    g: float = 9.81  # m/s^2
+    # layout (static)
+    n_slabs: int = static(30)
+    x_start: float = static(2.5)  # m, left end of track
+    slab_period: float = static(5.0)  # m
+    slab_length: float = static(4.95)  # m
+    fasteners_per_slab: int = static(8)
+    fastener_spacing: float = static(0.625)  # m
+    mortar_per_slab: int = static(15)
+    grid_spacing: float = static(0.3125)  # m, mortar and subgrade springs
+
+    def __post_init__(self):
+        for name in (
+            "rail_E", "rail_I", "rail_mass", "fastener_stiffness", "slab_E",
+            "slab_density", "slab_half_width", "slab_thickness", "mortar_E",
+            "mortar_thickness", "base_E", "base_density", "base_half_width",
+            "base_thickness", "subgrade_modulus", "g",
+        ):
+            check_positive(f"Track.{name}", getattr(self, name))
+        for name in ("fastener_damping", "subgrade_damping"):
+            check_range(f"Track.{name}", getattr(self, name), 0.0)
+        check_range("Track.n_slabs", self.n_slabs, 3)
+        for name in ("slab_period", "slab_length", "fastener_spacing", "grid_spacing"):
+            check_positive(f"Track.{name}", getattr(self, name), "m")
+        check_range("Track.x_start", self.x_start)
+        self.geometry  # validates the layout
+
+    # --- derived section properties (per rail, SI) ---
+    @property
+    def rail_EI(self):
+        return self.rail_E * self.rail_I
+
+    @property
+    def slab_EI(self):
+        return self.slab_E * (2.0 * self.slab_half_width) * self.slab_thickness**3 / 24.0
+
+    @property
+    def base_EI(self):
+        return self.base_E * (2.0 * self.base_half_width) * self.base_thickness**3 / 24.0
+
+    @property
+    def rail_weight(self):
+        """N/m."""
+        return self.rail_mass * self.g
+
+    @property
+    def slab_mass(self):
+        """kg/m of slab."""
+        return self.slab_density * self.slab_half_width * self.slab_thickness
+
+    @property
+    def base_mass(self):
+        """kg/m of base."""
+        return self.base_density * self.base_half_width * self.base_thickness
+
+    @property
+    def mortar_stiffness(self):
+        """k2, N/m per mortar spring: E * width * tributary length / thickness."""
+        return self.mortar_E * self.slab_half_width * self.grid_spacing / self.mortar_thickness
+
+    @property
+    def subgrade_stiffness(self):
+        """k3, N/m per subgrade spring: modulus * base width * tributary length."""
+        return self.subgrade_modulus * self.base_half_width * self.grid_spacing
+
+    @property
+    def length(self) -> float:
+        return self.n_slabs * self.slab_period
+
+    @property
+    def x_end(self) -> float:
+        return self.x_start + self.length
+
+    @property
+    def weight_per_length(self):
+        """Mean self-weight of rail + slabs + base, N/m of track."""
+        slab_fill = self.slab_length / self.slab_period
+        return (self.rail_mass + self.slab_mass * slab_fill + self.base_mass) * self.g
+
+    @property
+    def geometry(self) -> TrackGeometry:
+        return _geometry(
+            self.n_slabs, float(self.x_start), float(self.slab_period), float(self.slab_length),
+            self.fasteners_per_slab, float(self.fastener_spacing), self.mortar_per_slab,
+            float(self.grid_spacing),
+        )
+
+    def centred_on(self, x: float) -> "Track":
+        """This track shifted by less than half a slab so that a slab is centred on ``x``."""
+        offset = (x - 0.5 * self.slab_period - self.x_start) / self.slab_period
+        shift = (offset - round(offset)) * self.slab_period
+        return dataclasses.replace(self, x_start=float(self.x_start + shift))
+
+
+@functools.lru_cache(maxsize=64)
+def _geometry(n_slabs, x_start, period, slab_length, n1, fastener_spacing, n2, grid):
+    def on_grid(value, what):
+        k = round(value / grid)
+        if abs(value - k * grid) > 1e-9 * max(1.0, abs(value)):
+            raise ValueError(
+                f"Track layout: {what} ({value:g} m) must be a whole number of "
+                f"grid_spacing ({grid:g} m)"
+            )
+        return k
+
+    per_period = on_grid(period, "slab_period")
+    half = on_grid(0.5 * period, "half the slab_period")
+    if n2 % 2 != 1:
+        raise ValueError(f"Track.mortar_per_slab must be odd (a node at the slab centre); got {n2}")
+    span = (n2 - 1) * grid
+    if not (0.0 < span <= slab_length < period):
+        raise ValueError(
+            "Track layout: need 0 < (mortar_per_slab - 1) * grid_spacing <= slab_length "
+            f"< slab_period; got {span:g}, {slab_length:g}, {period:g} m"
+        )
+    fast_offsets = (np.arange(n1) - 0.5 * (n1 - 1)) * fastener_spacing
+    if n1 < 2 or np.max(np.abs(fast_offsets)) > 0.5 * span + 1e-9:
+        raise ValueError(
+            "Track layout: the fasteners (fasteners_per_slab x fastener_spacing) must lie "
+            f"within the slab's mortar nodes (+-{0.5 * span:g} m of its centre)"
+        )
+    node_of_fastener = np.array(
+        [on_grid(o + 0.5 * span, "fastener offset from the first mortar node") for o in fast_offsets]
+    )
+    centre = x_start + period * (np.arange(n_slabs) + 0.5)
+    local = (np.arange(n2) - 0.5 * (n2 - 1)) * grid
+    x_slab = centre[:, None] + local[None, :]
+    x_rail = (centre[:, None] + fast_offsets[None, :]).ravel()
+    fastener_slab_node = (np.arange(n_slabs)[:, None] * n2 + node_of_fastener[None, :]).ravel()
+    n_grid = n_slabs * per_period
+    x_base = x_start + grid * np.arange(1, n_grid)
+    # index of each mortar node in x_base (base node k sits at x_start + (k + 1) * grid)
+    k = (np.arange(n_slabs)[:, None] * per_period + half + np.arange(n2)[None, :] - (n2 - 1) // 2)
+    slab_base_node = (k - 1).ravel()
+    geo = TrackGeometry(
+        x_start, x_start + n_slabs * period, x_rail, x_slab, centre, x_base,
+        fastener_slab_node, slab_base_node,
+    )
+    for arr in geo[2:]:
+        arr.flags.writeable = False
+    return geo
