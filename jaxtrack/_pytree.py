@@ -67,8 +67,8 @@ def check_range(
     bad_lo = np.any(arr <= lo) if lo_open else np.any(arr < lo)
     bad_hi = np.any(arr >= hi) if hi_open else np.any(arr > hi)
     if bad_lo or bad_hi:
-        left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
+        left = "(" if lo_open or lo == -math.inf else "["
+        right = ")" if hi_open or hi == math.inf else "]"
         raise ValueError(
             f"{name} must lie in {left}{lo:g}, {hi:g}{right}{_u(unit)}; got {_show(arr)}"
         )

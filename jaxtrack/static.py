@@ -83,7 +83,7 @@ def solve_static(
     means the contact set repeated. Works under ``jit``, ``vmap`` and ``grad``.
     """
     contact = ExactContact() if contact is None else contact
-    settlement = UniformSettlement(0.0) if settlement is None else settlement
+    settlement = _or_none(settlement)
     check_on_track(settlement, track)
     if rail_loads_x is None:
         rail_loads_x = jnp.zeros((0,))
@@ -107,9 +107,13 @@ def solve_static(
 def _solve(track, settlement, contact, load_x, load_p, max_iter, tol):
     geo = track.geometry
     x_base = jnp.asarray(geo.x_base)
-    z0 = settlement(x_base)
+    # Solve relative to the line through the settled track ends, where the
+    # rail and base supports sit: subtracting this rigid motion keeps it out
+    # of the round-off (~1e-8 of the solved displacements).
+    line = _end_line(track, settlement)
+    z0 = settlement(x_base) - line(x_base)
     k3 = track.subgrade_stiffness
-    S0, c0, W3, back = _condensed(track, settlement, load_x, load_p)
+    S0, c0, W3, back = _condensed(track, load_x, load_p)
 
     def step(z_b, S0, c0, W3, k3, z0, contact):
         h, r = contact.linearise(z_b - z0)
@@ -138,11 +142,18 @@ def _solve(track, settlement, contact, load_x, load_p, max_iter, tol):
     converged = done & ~cycling
 
     z_b = step(jax.lax.stop_gradient(z_star), S0, c0, W3, k3, z0, contact)
-    return _result(track, settlement, contact, load_x, load_p, z_b, z0, back,
+    return _result(track, contact, load_x, load_p, z_b, z0, back, line,
                    iterations, converged, cycling, max_iter)
 
 
-def _condensed(track, settlement, load_x, load_p):
+def _end_line(track, settlement):
+    """The straight line through the settlement at the two track ends."""
+    d_left = settlement(jnp.asarray(track.x_start))
+    d_right = settlement(jnp.asarray(track.x_end))
+    return lambda x: d_left + (d_right - d_left) * (x - track.x_start) / track.length
+
+
+def _condensed(track, load_x, load_p):
     """Condense the rail, slab and rigid-motion unknowns onto the base nodes.
 
     Returns ``S0, c0, W3, back`` with the base equation
@@ -177,13 +188,6 @@ def _condensed(track, settlement, load_x, load_p):
     local = jnp.asarray(geo.x_slab[0] - geo.x_slab[0].mean())
     Phi = jnp.kron(eye_n, jnp.stack([jnp.ones_like(local), local], axis=1))  # (S, 2n)
 
-    # supports at the track ends move with the subgrade there, so a uniform
-    # settlement is a rigid translation
-    d_left = settlement(jnp.asarray(geo.x_start))
-    d_right = settlement(jnp.asarray(geo.x_end))
-    e_r = d_left + (d_right - d_left) * xr / L
-    e_b = d_left + (d_right - d_left) * xb / L
-
     q_r = track.rail_weight
     q_s = track.slab_mass * track.g
     q_b = track.base_mass * track.g
@@ -205,14 +209,14 @@ def _condensed(track, settlement, load_x, load_p):
         jnp.zeros((2 * n, M), dtype).at[:, sbn].set(Phi.T),
     ], axis=0)
     gravity = jnp.tile(jnp.array([1.0, 0.0], dtype), n) * (-q_s * track.slab_length / k2)
-    b1 = jnp.concatenate([q_r * u1 + W1p @ load_p + e_r, q_s * jnp.tile(u2, n), gravity])
+    b1 = jnp.concatenate([q_r * u1 + W1p @ load_p, q_s * jnp.tile(u2, n), gravity])
 
     sol = jnp.linalg.solve(A11, jnp.concatenate([A12, b1[:, None]], axis=1))
     X, y = sol[:, :M], sol[:, M]
     # the base rows' coupling to the slabs is -k2 W3 Bb^T Z_s, with Bb^T a scatter
     W3_BbT = W3[:, sbn]
     S0 = jnp.eye(M, dtype=dtype) + k2 * W3 * has_m[None, :] + k2 * W3_BbT @ X[N:N + S]
-    c0 = q_b * u3 + e_b + k2 * W3_BbT @ y[N:N + S]
+    c0 = q_b * u3 + k2 * W3_BbT @ y[N:N + S]
 
     def back(z_b):
         upper = y - X @ z_b
@@ -221,19 +225,21 @@ def _condensed(track, settlement, load_x, load_p):
     return S0, c0, W3, back
 
 
-def _result(track, settlement, contact, load_x, load_p, z_b, z0, back, iterations, converged,
+def _result(track, contact, load_x, load_p, z_b, z0, back, line, iterations, converged,
             cycling, max_iter):
+    """Forces from the solution relative to the end line, then the line added back."""
     geo = track.geometry
     z_r, z_s, _ = back(z_b)
     g = z_b - z0
     f1 = track.fastener_stiffness * (z_r - z_s.ravel()[geo.fastener_slab_node])
     f2 = track.mortar_stiffness * (z_s - z_b[geo.slab_base_node].reshape(z_s.shape))
     f3 = track.subgrade_stiffness * contact.compression(g)
+    x_r, x_s, x_b = (jnp.asarray(a) for a in (geo.x_rail, geo.x_slab, geo.x_base))
     return StaticResult(
-        x_rail=jnp.asarray(geo.x_rail), z_rail=z_r,
-        x_slab=jnp.asarray(geo.x_slab), z_slab=z_s,
-        x_base=jnp.asarray(geo.x_base), z_base=z_b,
-        settlement=z0, gap=jnp.maximum(-g, 0.0), contact=contact.engagement(g),
+        x_rail=x_r, z_rail=z_r + line(x_r),
+        x_slab=x_s, z_slab=z_s + line(x_s),
+        x_base=x_b, z_base=z_b + line(x_b),
+        settlement=z0 + line(x_b), gap=jnp.maximum(-g, 0.0), contact=contact.engagement(g),
         fastener_force=f1, mortar_force=f2, subgrade_force=f3,
         end_reactions=_end_reactions(track, f1, f2, f3, load_x, load_p),
         rail_loads_x=load_x, rail_loads=load_p,
@@ -268,7 +274,7 @@ def rail_deflection_at(result: StaticResult, track: Track, settlement, x):
     w = -simply_supported_point(s[..., None], xr, L, EI) @ result.fastener_force
     w += simply_supported_point(s[..., None], result.rail_loads_x - geo.x_start, L, EI) @ result.rail_loads
     w += track.rail_weight * simply_supported_uniform(s, L, EI)
-    return w + _end_settlement(track, settlement, s)
+    return w + _end_line(track, _or_none(settlement))(jnp.asarray(x))
 
 
 def base_deflection_at(result: StaticResult, track: Track, settlement, x):
@@ -281,13 +287,10 @@ def base_deflection_at(result: StaticResult, track: Track, settlement, x):
     down -= result.subgrade_force
     w = simply_supported_point(s[..., None], xb, L, EI) @ down
     w += track.base_mass * track.g * simply_supported_uniform(s, L, EI)
-    return w + _end_settlement(track, settlement, s)
+    return w + _end_line(track, _or_none(settlement))(jnp.asarray(x))
 
 
-def _end_settlement(track, settlement, s):
-    settlement = UniformSettlement(0.0) if settlement is None else settlement
-    d_left = settlement(jnp.asarray(track.x_start))
-    d_right = settlement(jnp.asarray(track.x_end))
-    return d_left + (d_right - d_left) * s / track.length
+def _or_none(settlement):
+    return UniformSettlement(0.0) if settlement is None else settlement
 
 

@@ -103,7 +103,7 @@ class Track:
         for name in ("slab_period", "slab_length", "fastener_spacing", "grid_spacing"):
             check_positive(f"Track.{name}", getattr(self, name), "m")
         check_range("Track.x_start", self.x_start)
-        self.geometry  # validates the layout
+        _ = self.geometry  # validates the layout
 
     # --- derived section properties (per rail, SI) ---
     @property
@@ -165,7 +165,7 @@ class Track:
             float(self.grid_spacing),
         )
 
-    def centred_on(self, x: float) -> "Track":
+    def centred_on(self, x: float) -> Track:
         """This track shifted by less than half a slab so that a slab is centred on ``x``."""
         offset = (x - 0.5 * self.slab_period - self.x_start) / self.slab_period
         shift = (offset - round(offset)) * self.slab_period

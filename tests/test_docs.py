@@ -1,0 +1,22 @@
+import dataclasses
+import pathlib
+
+import jaxtrack as jt
+from jaxtrack.track import ASSUMED
+
+README = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
+
+
+def test_every_assumed_track_default_is_a_field_and_documented():
+    fields = {f.name: f.default for f in dataclasses.fields(jt.Track)}
+    for name in ASSUMED:
+        assert name in fields, name
+        assert f"`Track.{name}`" in README or name == "g", name
+
+
+def test_readme_starts_with_the_two_commands():
+    blocks = README.split("```bash")[1:3]
+    assert "jaxtrack" in blocks[0] and "pip install" in blocks[0]
+    test_cmd = blocks[1].split("```")[0].strip()
+    ci = (pathlib.Path(__file__).parents[1] / ".ci" / "run").read_text()
+    assert test_cmd in ci.splitlines()
