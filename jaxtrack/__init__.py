@@ -7,12 +7,23 @@ from .settlement import (
     SettlementSum,
     UniformSettlement,
 )
+from .dynamics import DynamicResult, check_time_step, simulate
+from .irregularity import Irregularity, sample_irregularity
+from .modal import ModeCounts
 from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
+from .wheelrail import Hertz
 from .track import Track
 from .vehicle import Vehicle
 
 __all__ = [
     "CosineSettlement",
+    "DynamicResult",
+    "Hertz",
+    "Irregularity",
+    "ModeCounts",
+    "check_time_step",
+    "sample_irregularity",
+    "simulate",
     "ExactContact",
     "FreeFormSettlement",
     "SettlementSum",

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from ._pytree import check_positive, pytree_dataclass
 
-__all__ = ["ExactContact", "SmoothContact", "DEFAULT_SMOOTH_WIDTH"]
+__all__ = ["Bilateral", "ExactContact", "SmoothContact", "DEFAULT_SMOOTH_WIDTH", "contact_law"]
 
 # 1 um: 60x smaller than the 0.06 mm far-field subgrade compression under the
 # track's weight, so the smooth law's force at zero gap (k3 * width * ln 2 =
@@ -67,3 +67,17 @@ def contact_law(name: str, width: float = DEFAULT_SMOOTH_WIDTH):
     if name == "smooth":
         return SmoothContact(width)
     raise ValueError(f"contact must be 'exact' or 'smooth'; got {name!r}")
+
+
+@pytree_dataclass
+class Bilateral:
+    """Perfect contact: a linear spring that also pulls (the paper's comparison case)."""
+
+    def engagement(self, g):
+        return jnp.ones_like(g)
+
+    def compression(self, g):
+        return g
+
+    def linearise(self, g):
+        return jnp.ones_like(g), jnp.zeros_like(g)

@@ -26,6 +26,7 @@ ASSUMED = {
     "slab_period": ("5.0 m", "4.95 m slab (Table 2) + 0.05 m joint; 8 fasteners per slab"),
     "mortar_thickness": ("0.05 m", "CRTS I CA mortar layer, nominal 50 mm"),
     "mortar_per_slab": ("15", "mortar springs on the 0.3125 m subgrade grid under each slab"),
+    "mortar_damping": ("8.3e4 N s/m per spring", "typical CA mortar damping (83 kN s/m) in slab-track dynamics models, e.g. Shock Vib. 2019:1212069 Table 2"),
     "base_half_width": ("1.5 m", "CRTS I base on subgrade 3.0 m wide; half track"),
     "base_thickness": ("0.30 m", "CRTS I concrete base on subgrade, 300 mm"),
     "grid_spacing": ("0.3125 m", "half the fastener spacing, so fasteners sit on mortar nodes"),
@@ -70,6 +71,7 @@ class Track:
     # CA mortar
     mortar_E: float = 3.0e8  # Pa
     mortar_thickness: float = 0.05  # m, assumed
+    mortar_damping: float = 8.3e4  # N s/m per mortar spring (c2), assumed
     # concrete base
     base_E: float = 3.25e10  # Pa
     base_density: float = 2500.0  # kg/m^3
@@ -97,7 +99,7 @@ class Track:
             "base_thickness", "subgrade_modulus", "g",
         ):
             check_positive(f"Track.{name}", getattr(self, name))
-        for name in ("fastener_damping", "subgrade_damping"):
+        for name in ("fastener_damping", "mortar_damping", "subgrade_damping"):
             check_range(f"Track.{name}", getattr(self, name), 0.0)
         check_range("Track.n_slabs", self.n_slabs, 3)
         for name in ("slab_period", "slab_length", "fastener_spacing", "grid_spacing"):

@@ -1,0 +1,426 @@
+"""Stage 2: the vehicle running over the settled track (paper Sec. 3.2, Eqs. 9-18).
+
+Track in modal coordinates (Ritz, Eq. 13): rail and base sine modes, slab
+free-free modes; fasteners, mortar and subgrade as discrete spring-dampers;
+the subgrade tensionless (Eqs. 11-12) with the static stage's contact law.
+Vehicle: 10-DOF half car (Eq. 9), Hertz wheel-rail contact (Eqs. 15-16).
+Integrated with Zhai's explicit scheme from the static equilibrium of this
+very modal model, so undisturbed track starts without a transient.
+
+Two corrections to the paper's printed equations: the mortar force is slab
+minus base (Eq. 11 prints rail minus slab), and the elastic free-free modes
+carry no gravity load (Eq. 14's k > 2 term is zero analytically).
+
+Per step the work is a few matrix products over modes (rail and base shape
+matrices applied to displacement and velocity together), elementwise spring
+laws, and the transposed products back.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._pytree import _concrete, check_range, pytree_dataclass, static
+from .contact import Bilateral, ExactContact
+from .integrator import zhai_integrate, zhai_stability_limit
+from .modal import ModeCounts, free_free_roots, free_free_shapes, sine_shapes
+from .settlement import UniformSettlement, check_on_track
+from .static import _end_line, solve_static
+from .vehicle import (
+    Vehicle,
+    vehicle_accelerations,
+    vehicle_mass_vector,
+    vehicle_static_state,
+    wheel_offsets,
+)
+from .wheelrail import Hertz
+
+__all__ = ["DynamicResult", "simulate", "DEFAULT_X0", "DEFAULT_DT", "check_time_step"]
+
+DEFAULT_X0 = 32.5  # m, leading wheelset at t = 0: reaches x = 65 m at 0.39 s at 300 km/h
+DEFAULT_DT = 1.0e-4  # s, the paper's step
+FIELD_EVERY = 20  # steps between saved space-time fields (2 ms at the default step)
+CLEARANCE = 20.0  # m the last wheelset runs past the section by default
+
+
+@pytree_dataclass
+class DynamicResult:
+    """Time histories (SI, z down, forces compression positive)."""
+
+    t: jnp.ndarray  # (nt,) s
+    wheel_x: jnp.ndarray  # (nt, 4) m
+    wheel_force: jnp.ndarray  # (nt, 4) N
+    carbody_acc: jnp.ndarray  # (nt,) m/s^2 at the car-body centre
+    carbody_pitch_acc: jnp.ndarray  # (nt,) rad/s^2
+    bogie_acc: jnp.ndarray  # (nt, 2) m/s^2
+    rail_under_wheel: jnp.ndarray  # (nt, 4) m
+    max_fastener_force: jnp.ndarray  # (nt,) N, over all fasteners at each step
+    max_subgrade_force: jnp.ndarray  # (nt,) N, over all subgrade springs
+    field_t: jnp.ndarray  # (nf,) s
+    x_rail: jnp.ndarray  # (N,) m
+    rail_field: jnp.ndarray  # (nf, N) m, rail displacement at the fasteners
+    fastener_field: jnp.ndarray  # (nf, N) N
+    x_base: jnp.ndarray  # (M,) m
+    subgrade_field: jnp.ndarray  # (nf, M) N
+    static_wheel_load: jnp.ndarray  # N
+    dt: float = static(DEFAULT_DT)
+
+
+def simulate(
+    track,
+    vehicle=None,
+    settlement=None,
+    *,
+    speed=300.0 / 3.6,
+    contact=None,
+    perfect_contact: bool = False,
+    irregularity=None,
+    hertz=None,
+    modes=None,
+    dt: float = DEFAULT_DT,
+    duration: float | None = None,
+    x0: float = DEFAULT_X0,
+    field_every: int = FIELD_EVERY,
+    checkpoint: bool = False,
+) -> DynamicResult:
+    """Run the vehicle over the settled track at constant ``speed`` (m/s).
+
+    ``perfect_contact=True`` is the paper's comparison: the subgrade is fully
+    and bilaterally supported with no settlement, and the settlement is added
+    to the rail irregularity instead (Eq. 16). ``duration`` (s) defaults to
+    until the last wheelset is 20 m past the section, at least 1.0 s.
+    In a plain call ``dt`` is checked against the stability limit of the
+    linearised model; under ``jit``/``grad`` the caller's values are traced
+    and the check is skipped (call ``check_time_step`` once instead).
+    """
+    vehicle = Vehicle() if vehicle is None else vehicle
+    settlement = UniformSettlement(0.0) if settlement is None else settlement
+    contact = ExactContact() if contact is None else contact
+    hertz = Hertz.worn(float(vehicle.wheel_radius)) if hertz is None else hertz
+    modes = ModeCounts.for_track(track) if modes is None else modes
+    check_on_track(settlement, track)
+    check_range("dt", dt, 0.0, lo_open=True, unit="s")
+    check_range("field_every", field_every, 1)
+    n_steps = _n_steps(track, vehicle, settlement, speed, dt, duration, x0)
+    n_blocks = -(-n_steps // field_every)
+    args = (track, vehicle, settlement, jnp.asarray(speed), contact, irregularity, hertz,
+            jnp.asarray(x0))
+    static_args = dict(modes=modes, dt=float(dt), perfect=bool(perfect_contact))
+    if all(_concrete(leaf) is not None for leaf in jax.tree_util.tree_leaves(args)):
+        check_time_step(*args, **static_args)
+    return _run(*args, **static_args, n_blocks=n_blocks, block=int(field_every),
+                checkpoint=bool(checkpoint))
+
+
+def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):
+    offsets = np.asarray(wheel_offsets(vehicle)) if _concrete(vehicle.wheelbase) is not None \
+        else np.array([0.0, -2.5, -17.5, -20.0])
+    v, x_lead = _concrete(speed), _concrete(x0)
+    if x_lead is not None and x_lead + offsets[-1] < track.x_start:
+        raise ValueError(f"x0 must put every wheelset on the track: x0 >= "
+                         f"{track.x_start - offsets[-1]:g} m; got {float(x_lead):g} m")
+    if duration is None:
+        if v is None:
+            raise ValueError("duration must be given when speed is traced (under jit/grad/vmap)")
+        check_range("speed", v, 0.0, lo_open=True, unit="m/s")
+        section = getattr(settlement, "section", None)
+        hi = float(section[1]) if section is not None else float(x_lead)
+        duration = max(1.0, (hi + CLEARANCE - (float(x_lead) + offsets[-1])) / float(v))
+    check_range("duration", duration, 0.0, lo_open=True, unit="s")
+    if v is not None and x_lead is not None:
+        check_range("speed", v, 0.0, lo_open=True, unit="m/s")
+        end = float(x_lead) + float(v) * float(duration)
+        if end > track.x_end:
+            raise ValueError(
+                f"duration: the leading wheelset would leave the track (x = {end:g} m > "
+                f"{track.x_end:g} m); duration must be <= {(track.x_end - float(x_lead)) / float(v):.4g} s"
+            )
+    return int(math.ceil(float(duration) / dt - 1e-9))
+
+
+@functools.partial(jax.jit, static_argnames=("modes", "dt", "perfect", "n_blocks", "block",
+                                             "checkpoint"))
+def _run(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *, modes, dt,
+         perfect, n_blocks, block, checkpoint):
+    model = _Model(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, modes,
+                   dt, perfect)
+    X0 = model.initial_state()
+    V0 = jnp.zeros_like(X0)
+    _, outs, flds = zhai_integrate(model.accel, model.fields, X0, V0, dt=dt, n_blocks=n_blocks,
+                                   block=block, checkpoint=checkpoint)
+    nt = n_blocks * block
+    geo = track.geometry
+    return DynamicResult(
+        t=dt * jnp.arange(nt), wheel_x=outs["wheel_x"], wheel_force=outs["wheel_force"],
+        carbody_acc=outs["carbody_acc"], carbody_pitch_acc=outs["carbody_pitch_acc"],
+        bogie_acc=outs["bogie_acc"], rail_under_wheel=outs["rail_under_wheel"],
+        max_fastener_force=outs["max_fastener_force"],
+        max_subgrade_force=outs["max_subgrade_force"],
+        field_t=dt * block * jnp.arange(n_blocks), x_rail=jnp.asarray(geo.x_rail),
+        rail_field=flds["rail"], fastener_field=flds["fastener"],
+        x_base=jnp.asarray(geo.x_base), subgrade_field=flds["subgrade"],
+        static_wheel_load=model.static_wheel_load, dt=dt,
+    )
+
+
+def _as_slice(idx):
+    """A regular index array as a slice (cheap strided view), else the array."""
+    if idx.size > 1:
+        step = idx[1] - idx[0]
+        if step > 0 and np.array_equal(idx, idx[0] + step * np.arange(idx.size)):
+            return slice(int(idx[0]), int(idx[-1]) + 1, int(step))
+    return idx
+
+
+def check_time_step(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *,
+                    modes, dt, perfect):
+    """Refuse a ``dt`` past the integrator's stability limit for the linearised model.
+
+    The highest frequency w_max of the model linearised at the initial state
+    (track modes, suspension, subgrade in its contact state, Hertz springs at
+    the static wheel load) and that mode's damping ratio zeta give the limit
+    w_max dt <= zhai_stability_limit(zeta) (2.0 undamped).
+    """
+    K, C, m = _linearised(track, vehicle, settlement, speed, contact, irregularity, hertz, x0,
+                          modes=modes, perfect=perfect)
+    K, C, m = np.asarray(K), np.asarray(C), np.asarray(m)
+    s = 1.0 / np.sqrt(m)
+    Ks = s[:, None] * K * s[None, :]
+    w2, vecs = np.linalg.eigh(0.5 * (Ks + Ks.T))
+    top = vecs[:, -1]
+    w_max = math.sqrt(max(w2[-1], 0.0))
+    zeta = max(float(top @ (s[:, None] * C * s[None, :]) @ top) / (2.0 * w_max), 0.0)
+    limit = zhai_stability_limit(zeta)
+    if w_max * dt > limit:
+        raise ValueError(
+            f"dt = {dt:g} s is past the stability limit of Zhai's scheme for this model: "
+            f"the highest frequency is {w_max / (2 * math.pi):.4g} Hz (damping ratio {zeta:.3g}), "
+            f"so dt must lie in (0, {limit / w_max:.4g}] s"
+        )
+    return w_max, zeta, limit / w_max
+
+
+@functools.partial(jax.jit, static_argnames=("modes", "perfect"))
+def _linearised(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *, modes,
+                perfect):
+    model = _Model(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, modes,
+                   DEFAULT_DT, perfect)
+    X0 = model.initial_state()
+    V0 = jnp.zeros_like(X0)
+    m = model.mass_vector()
+    KX = jax.jacfwd(lambda X: model.accel(X, V0, 0)[0])(X0)
+    CV = jax.jacfwd(lambda V: model.accel(X0, V, 0)[0])(V0)
+    return -m[:, None] * KX, -m[:, None] * CV, m
+
+
+class _Model:
+    """Everything one step needs, built from the parameters inside a trace."""
+
+    def __init__(self, track, vehicle, settlement, speed, contact, irregularity, hertz, x0,
+                 modes, dt, perfect):
+        self.track, self.vehicle, self.hertz = track, vehicle, hertz
+        self.speed, self.dt, self.x0, self.perfect = speed, dt, x0, perfect
+        self.settlement, self.irregularity = settlement, irregularity
+        self.contact = Bilateral() if perfect else contact
+        geo = self.geo = track.geometry
+        L = track.length
+        n, n2 = geo.x_slab.shape
+        n1 = track.fasteners_per_slab
+        self.n, self.n1, self.n2 = n, n1, n2
+        self.nr, self.ns, self.nb = modes.rail, modes.slab, modes.base
+        g = track.g
+
+        # rail and base: mass-normalised sine modes, shape (points, modes)
+        self.rail_norm = 1.0 / jnp.sqrt(track.rail_mass * L)
+        self.Phi_r = sine_shapes(geo.x_rail - geo.x_start, L, self.nr) * self.rail_norm
+        self.Phi_b = sine_shapes(geo.x_base - geo.x_start, L, self.nb) / jnp.sqrt(track.base_mass * L)
+        k_r = np.arange(1, self.nr + 1)
+        k_b = np.arange(1, self.nb + 1)
+        self.w2_r = track.rail_EI / track.rail_mass * (k_r * np.pi / L) ** 4
+        self.w2_b = track.base_EI / track.base_mass * (k_b * np.pi / L) ** 4
+        # gravity: m g times the integral of the mode; sin integrates to L (1 - cos k pi) / (k pi)
+        sine_int = np.sqrt(2.0) * L * (1.0 - np.cos(k_r * np.pi)) / (k_r * np.pi)
+        self.grav_r = track.rail_mass * g * self.rail_norm * sine_int
+        sine_int_b = np.sqrt(2.0) * L * (1.0 - np.cos(k_b * np.pi)) / (k_b * np.pi)
+        self.grav_b = track.base_mass * g / jnp.sqrt(track.base_mass * L) * sine_int_b
+
+        # slabs: free-free modes at the mortar nodes (the fasteners sit on a subset)
+        ls = track.slab_length
+        ms = track.slab_mass
+        local = geo.x_slab[0] - (geo.slab_centre[0] - 0.5 * ls)
+        self.Xs = jnp.asarray(free_free_shapes(local, ls, self.ns - 2)) / jnp.sqrt(ms * ls)
+        self.fast_local = _as_slice(np.asarray(geo.fastener_slab_node[:n1]))
+        # mortar nodes of slab m are base nodes m * per + first + (0..n2-1): a
+        # padded reshape replaces the gather (and the scatter back), which are
+        # slow inside a CPU scan
+        per = int(round(track.slab_period / track.grid_spacing))
+        first = int(geo.slab_base_node[0])
+        expected = (np.arange(n)[:, None] * per + first + np.arange(n2)[None, :]).ravel()
+        assert np.array_equal(geo.slab_base_node, expected), "unexpected mortar layout"
+        self._per, self._first, self._pad = per, first, n * per - geo.x_base.size
+        beta = np.asarray(free_free_roots(self.ns - 2)) / ls
+        self.w2_s = jnp.concatenate([jnp.zeros(2), track.slab_EI / ms * beta**4])
+        # only rigid translation feels gravity: the elastic modes integrate to zero
+        self.grav_s = jnp.zeros(self.ns).at[0].set(g * jnp.sqrt(ms * ls))
+
+        self.line = _end_line(track, settlement) if not perfect else (lambda x: 0.0 * x)
+        x_base = jnp.asarray(geo.x_base)
+        if perfect:
+            self.z0 = jnp.zeros(geo.x_base.size)
+        else:
+            self.z0 = settlement(x_base) - self.line(x_base)
+        self.offsets = wheel_offsets(vehicle)
+        self.static_wheel_load = vehicle.static_wheel_load
+        self.n_track = self.nr + n * self.ns + self.nb
+
+    # --- layout of the state vector: rail modes, slab modes (n, ns), base modes, vehicle (10)
+    def split(self, X):
+        a, b = self.nr, self.nr + self.n * self.ns
+        c = b + self.nb
+        return X[:a], X[a:b].reshape(self.n, self.ns), X[b:c], X[c:]
+
+    def mass_vector(self):
+        return jnp.concatenate([jnp.ones(self.n_track), vehicle_mass_vector(self.vehicle)])
+
+    def wheel_x(self, n):
+        return self.x0 + self.offsets + self.speed * (n * self.dt)
+
+    def irregularity_at(self, x):
+        z = jnp.zeros_like(x)
+        if self.irregularity is not None:
+            z = z + self.irregularity(x)
+        if self.perfect:
+            z = z + self.settlement(x)
+        return z
+
+    def rail_shapes_at(self, x):
+        return sine_shapes(x - self.geo.x_start, self.track.length, self.nr) * self.rail_norm
+
+    def _track_forces(self, X, V):
+        """Nodal spring forces (compression positive) from displacement and velocity together.
+
+        States are stacked as rows, (2, modes), and multiplied from the left into
+        (modes, points) shape matrices: on XLA's CPU backend that is ~5x faster
+        than the column layout, (points, modes) @ (modes, 2).
+        """
+        t = self.track
+        qr, T, qb, _ = self.split(X)
+        vr, vT, vb, _ = self.split(V)
+        zr = jnp.stack([qr, vr]) @ self.Phi_r.T  # (2, N): displacement, velocity
+        zs = jnp.stack([T, vT]) @ self.Xs.T  # (2, n, n2)
+        zb = jnp.stack([qb, vb]) @ self.Phi_b.T  # (2, M)
+        d1 = zr - zs[:, :, self.fast_local].reshape(2, -1)
+        f1 = t.fastener_stiffness * d1[0] + t.fastener_damping * d1[1]
+        d2 = zs - self._base_under_slabs(zb)
+        f2 = t.mortar_stiffness * d2[0] + t.mortar_damping * d2[1]
+        gap = zb[0] - self.z0
+        f3 = (t.subgrade_stiffness * self.contact.compression(gap)
+              + t.subgrade_damping * self.contact.engagement(gap) * zb[1])
+        return zr[0], f1, f2, f3
+
+    def _track_accel(self, X, f1, f2, f3, wheel_shapes, wheel_forces):
+        qr, T, qb, _ = self.split(X)
+        Ar = self.grav_r - f1 @ self.Phi_r + wheel_forces @ wheel_shapes - self.w2_r * qr
+        f1_slab = f1.reshape(self.n, self.n1)
+        As = (self.grav_s + f1_slab @ self.Xs[self.fast_local] - f2 @ self.Xs
+              - self.w2_s * T)
+        on_base = self._slabs_onto_base(f2)
+        Ab = self.grav_b + (on_base - f3) @ self.Phi_b - self.w2_b * qb
+        return jnp.concatenate([Ar, As.ravel(), Ab])
+
+    def _base_under_slabs(self, zb):
+        """(..., M) base values -> (..., n, n2) at each slab's mortar nodes."""
+        lead = zb.shape[:-1]
+        padded = jnp.concatenate([zb, jnp.zeros(lead + (self._pad,), zb.dtype)], axis=-1)
+        blocks = padded.reshape(lead + (self.n, self._per))
+        return blocks[..., self._first:self._first + self.n2]
+
+    def _slabs_onto_base(self, f2):
+        """(n, n2) mortar forces -> (M,) nodal loads on the base."""
+        left = self._first
+        right = self._per - self._first - self.n2
+        blocks = jnp.pad(f2, ((0, 0), (left, right)))
+        return blocks.ravel()[:self.geo.x_base.size]
+
+    def accel(self, X, V, n):
+        qr, _, _, zv = self.split(X)
+        _, _, _, vv = self.split(V)
+        _, f1, f2, f3 = self._track_forces(X, V)
+        xw = self.wheel_x(n)
+        shapes = self.rail_shapes_at(xw)
+        rail_w = shapes @ qr + self.line(xw)
+        delta = zv[6:10] - rail_w - self.irregularity_at(xw)
+        p = self.hertz.force(delta)
+        A_track = self._track_accel(X, f1, f2, f3, shapes, p)
+        A_veh = vehicle_accelerations(self.vehicle, zv, vv, p)
+        out = {
+            "wheel_x": xw, "wheel_force": p, "carbody_acc": A_veh[0],
+            "carbody_pitch_acc": A_veh[1], "bogie_acc": A_veh[jnp.array([2, 4])],
+            "rail_under_wheel": rail_w, "max_fastener_force": jnp.max(f1),
+            "max_subgrade_force": jnp.max(f3),
+        }
+        return jnp.concatenate([A_track, A_veh]), out
+
+    def fields(self, X, V, n):
+        zr, f1, _, f3 = self._track_forces(X, V)
+        return {"rail": zr + self.line(jnp.asarray(self.geo.x_rail)), "fastener": f1,
+                "subgrade": f3}
+
+    # --- initial state: static equilibrium of this modal model under the vehicle
+    def initial_state(self):
+        xw = self.wheel_x(0)
+        p0 = jnp.full(4, self.static_wheel_load)
+        shapes = self.rail_shapes_at(xw)
+        # the flexibility solve supplies the contact set to start from
+        static_settlement = UniformSettlement(0.0) if self.perfect else self.settlement
+        flex = solve_static(self.track, static_settlement, contact=ExactContact() if self.perfect
+                            else self.contact, rail_loads_x=xw, rail_loads=p0)
+        g_start = jax.lax.stop_gradient(flex.z_base - flex.settlement)
+        q = self._modal_static(shapes, p0, g_start)
+        qr = q[:self.nr]
+        seats = shapes @ qr + self.line(xw) + self.irregularity_at(xw) + self.hertz.compression(p0)
+        return jnp.concatenate([q, vehicle_static_state(self.vehicle, seats)])
+
+    def _modal_static(self, wheel_shapes, p0, g_start, max_iter=50):
+        """Solve K q + Phi_b^T F3(q) = gravity + wheel loads on the modal track (V = 0)."""
+        zero = jnp.zeros(self.n_track)
+        zeros_v = jnp.zeros(self.n_track + 10)
+        k3 = self.track.subgrade_stiffness
+
+        def linear_part(q):  # everything but the subgrade springs
+            X = jnp.concatenate([q, jnp.zeros(10)])
+            _, f1, f2, _ = self._track_forces(X, zeros_v)
+            return self._track_accel(X, f1, f2, jnp.zeros_like(self.z0), wheel_shapes, p0)
+
+        rhs0 = linear_part(zero)
+        K = -jax.jacfwd(linear_part)(zero)  # the linear part is affine in q
+        base = slice(self.nr + self.n * self.ns, self.n_track)
+        Phi_b = self.Phi_b
+
+        def step(g, K, rhs0, Phi_b, z0, k3, contact):
+            h, r = contact.linearise(g)
+            A = K.at[base, base].add(k3 * (Phi_b.T * h[None, :]) @ Phi_b)
+            b = rhs0.at[base].add(k3 * Phi_b.T @ (h * z0 - r))
+            q = jnp.linalg.solve(A, b)
+            return q, Phi_b @ q[base] - z0
+
+        frozen = jax.lax.stop_gradient((K, rhs0, Phi_b, self.z0, k3, self.contact))
+
+        def cond(c):
+            return (~c[3]) & (c[2] < max_iter)
+
+        def body(c):
+            q, g, it, _ = c
+            q_new, g_new = step(g, *frozen)
+            done = jnp.max(jnp.abs(g_new - g)) <= 1e-12 + 1e-9 * jnp.max(jnp.abs(g_new))
+            return q_new, g_new, it + 1, done
+
+        q_init, g_init = step(g_start, *frozen)
+        _, g_star, _, _ = jax.lax.while_loop(cond, body, (q_init, g_init, 0, False))
+        q, _ = step(jax.lax.stop_gradient(g_star), K, rhs0, Phi_b, self.z0, k3, self.contact)
+        return q
