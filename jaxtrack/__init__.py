@@ -1,19 +1,19 @@
 """jaxtrack: differentiable vehicle-slab track dynamics over settled subgrade."""
 
 from .contact import ExactContact, SmoothContact
+from .dynamics import DynamicResult, check_time_step, simulate
+from .irregularity import Irregularity, sample_irregularity
+from .modal import ModeCounts
 from .settlement import (
     CosineSettlement,
     FreeFormSettlement,
     SettlementSum,
     UniformSettlement,
 )
-from .dynamics import DynamicResult, check_time_step, simulate
-from .irregularity import Irregularity, sample_irregularity
-from .modal import ModeCounts
 from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
-from .wheelrail import Hertz
 from .track import Track
 from .vehicle import Vehicle
+from .wheelrail import Hertz
 
 __all__ = [
     "CosineSettlement",

@@ -118,8 +118,10 @@ def simulate(
 
 
 def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):
-    offsets = np.asarray(wheel_offsets(vehicle)) if _concrete(vehicle.wheelbase) is not None \
-        else np.array([0.0, -2.5, -17.5, -20.0])
+    b, d = _concrete(vehicle.wheelbase), _concrete(vehicle.bogie_distance)
+    if b is None or d is None:  # traced geometry: the checks use the preset's
+        b, d = Vehicle().wheelbase, Vehicle().bogie_distance
+    offsets = np.array([0.0, -b, -d, -d - b], dtype=float)
     v, x_lead = _concrete(speed), _concrete(x0)
     if x_lead is not None and x_lead + offsets[-1] < track.x_start:
         raise ValueError(f"x0 must put every wheelset on the track: x0 >= "

@@ -88,3 +88,60 @@ def plot_static_forces(result: StaticResult, track, settlement, path):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_vehicle_response(failure, perfect, path):
+    """Fig. 12: leading-wheel force and car-body acceleration, both support models."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for r, label, style in ((failure, "contact failure", "-"), (perfect, "perfect contact", "--")):
+        t = np.asarray(r.t)
+        a1.plot(t, 1e-3 * np.asarray(r.wheel_force)[:, 0], style, lw=1, label=label)
+        a2.plot(t, np.asarray(r.carbody_acc), style, lw=1, label=label)
+    a1.set_ylabel("leading wheel-rail force (kN)")
+    a2.set_ylabel("car-body acceleration (m/s², down +)")
+    a2.set_xlabel("t (s)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_rail_snapshots(result, times, window, path):
+    """Fig. 13: rail displacement along the track at a few instants."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    x = np.asarray(result.x_rail)
+    tf = np.asarray(result.field_t)
+    sel = (x >= window[0]) & (x <= window[1])
+    for t in times:
+        i = int(np.argmin(np.abs(tf - t)))
+        ax.plot(x[sel], 1e3 * np.asarray(result.rail_field)[i, sel], lw=1, label=f"t = {tf[i]:.2f} s")
+    ax.invert_yaxis()
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("rail displacement (mm, down +)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_force_maps(result, window, path):
+    """Fig. 14: fastener and subgrade forces over space and time."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    tf = np.asarray(result.field_t)
+    for a, x, f, title in (
+        (a1, result.x_rail, result.fastener_field, "fastener force (kN)"),
+        (a2, result.x_base, result.subgrade_field, "subgrade force (kN)"),
+    ):
+        x = np.asarray(x)
+        sel = (x >= window[0]) & (x <= window[1])
+        m = a.pcolormesh(x[sel], tf, 1e-3 * np.asarray(f)[:, sel], shading="auto", cmap="viridis")
+        fig.colorbar(m, ax=a)
+        a.set_title(title)
+        a.set_xlabel("x (m)")
+    a1.set_ylabel("t (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

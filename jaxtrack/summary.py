@@ -7,7 +7,8 @@ import numpy as np
 from .static import StaticResult, rail_deflection_at
 from .track import Track
 
-__all__ = ["unsupported_length", "far_field_mask", "static_summary", "STATIC_KEYS"]
+__all__ = ["unsupported_length", "far_field_mask", "static_summary", "dynamic_summary",
+           "leading_wheel_summary", "STATIC_KEYS", "DYNAMIC_KEYS"]
 
 STATIC_KEYS = (
     "rail_centre_deflection_mm",
@@ -105,3 +106,46 @@ def static_summary(result: StaticResult, track: Track, settlement) -> dict:
         "contact_iterations": int(result.iterations),
     }
     return out
+
+
+DYNAMIC_KEYS = (
+    "static_wheel_load_kN",
+    "max_wheel_force_kN",
+    "min_wheel_force_kN",
+    "max_carbody_acc_m_s2",
+    "max_rail_displacement_mm",
+    "max_fastener_force_kN",
+    "max_subgrade_force_kN",
+)
+
+
+def dynamic_summary(result) -> dict:
+    """The numbers of one dynamic block of ``summary.json``: maxima over all wheels or
+    points and the whole run (kN, mm, m/s^2; acceleration as an absolute value)."""
+    rail = max(float(np.max(result.rail_under_wheel)), float(np.max(result.rail_field)))
+    return {
+        "static_wheel_load_kN": float(result.static_wheel_load) * 1e-3,
+        "max_wheel_force_kN": float(np.max(result.wheel_force)) * 1e-3,
+        "min_wheel_force_kN": float(np.min(result.wheel_force)) * 1e-3,
+        "max_carbody_acc_m_s2": float(np.max(np.abs(result.carbody_acc))),
+        "max_rail_displacement_mm": rail * 1e3,
+        "max_fastener_force_kN": float(np.max(result.max_fastener_force)) * 1e-3,
+        "max_subgrade_force_kN": float(np.max(result.max_subgrade_force)) * 1e-3,
+    }
+
+
+def leading_wheel_summary(result, section) -> dict:
+    """What the paper reads off its Fig. 12(a) and 13, for the leading wheelset (kN, mm)."""
+    x = np.asarray(result.wheel_x)[:, 0]
+    p = np.asarray(result.wheel_force)[:, 0]
+    z = np.asarray(result.rail_under_wheel)[:, 0]
+    lo, hi = (float(v) for v in section)
+    p0 = float(result.static_wheel_load)
+    near = (x > lo - 2.0) & (x < hi + 2.0)
+    centre = 0.5 * (lo + hi)
+    return {
+        "unloading_kN": (p0 - float(np.min(p[near]))) * 1e-3,
+        "peak_kN": float(np.max(p[near])) * 1e-3,
+        "rail_before_section_mm": float(z[np.argmin(np.abs(x - (lo - 10.0)))]) * 1e3,
+        "rail_at_centre_mm": float(z[np.argmin(np.abs(x - centre))]) * 1e3,
+    }

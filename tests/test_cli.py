@@ -33,3 +33,30 @@ def test_static_command_writes_its_files(tmp_path, capsys):
 def test_smooth_contact_option(tmp_path):
     assert main(["static", "--contact", "smooth", "--out", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "static.json").read_text())["max_gap_mm"] == pytest.approx(5.4, rel=0.02)
+
+
+@pytest.mark.slow
+def test_run_command_writes_summary_and_series(tmp_path):
+    from jaxtrack.summary import DYNAMIC_KEYS
+
+    out = tmp_path / "run"
+    assert main(["run", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) == {"static", "dynamic"}
+    assert tuple(summary["static"]) == STATIC_KEYS
+    assert set(summary["dynamic"]) == {"contact_failure", "perfect_contact"}
+    for case, block in summary["dynamic"].items():
+        assert tuple(block) == DYNAMIC_KEYS, case
+        assert block["static_wheel_load_kN"] == pytest.approx(66.2, rel=2e-3)
+        data = np.load(out / f"dynamic_{case}.npz")
+        nt = data["t_s"].size
+        assert data["t_s"][-1] >= 1.0 - 2e-4
+        assert data["wheel_x_m"].shape == (nt, 4) and data["wheel_force_kN"].shape == (nt, 4)
+        assert data["carbody_acc_m_s2"].shape == (nt,)
+        assert block["max_wheel_force_kN"] == pytest.approx(data["wheel_force_kN"].max(), rel=1e-12)
+        # the leading wheelset reaches the section (x = 65 m) at about 0.39 s
+        i = np.argmin(np.abs(data["wheel_x_m"][:, 0] - 65.0))
+        assert data["t_s"][i] == pytest.approx(0.39, abs=0.005)
+    for name in ("fig10_static_deflections", "fig11_static_forces", "fig12_vehicle_response",
+                 "fig13_rail_displacement", "fig14_force_maps"):
+        assert (out / f"{name}.png").stat().st_size > 10_000

@@ -1,0 +1,168 @@
+"""Default dynamic run: compile time, forward time, steps per second, and the ratio
+against the same modal + Zhai algorithm in plain numpy, measured in one run.
+
+    python benchmarks/bench_dynamics.py [--numpy-steps 2000]
+
+The numpy baseline reuses the model's assembled matrices (same modes, same
+spring laws, same integrator) and loops over steps in Python; it is timed
+over --numpy-steps steps and compared per step. Also prints peak memory.
+XLA's CPU runtime is sensitive to threading for scans of small kernels:
+the run is repeated with Eigen's multithreading off, as the CLI sets it.
+"""
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import time
+
+FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+
+def measure(numpy_steps):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxtrack as jt
+    from jaxtrack.dynamics import _Model, _run
+
+    track, vehicle, s = jt.Track(), jt.Vehicle(), jt.CosineSettlement()
+    modes = jt.ModeCounts.for_track(track)
+    args = (track, vehicle, s, jnp.asarray(300 / 3.6), jt.ExactContact(), None,
+            jt.Hertz.worn(), jnp.asarray(32.5))
+    kw = dict(modes=modes, dt=1e-4, perfect=False, n_blocks=500, block=20, checkpoint=False)
+    t0 = time.perf_counter()
+    compiled = _run.lower(*args, **kw).compile()
+    compile_s = time.perf_counter() - t0
+    mem = compiled.memory_analysis()
+    compiled(*args).wheel_force.block_until_ready()
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        r = compiled(*args)
+        r.wheel_force.block_until_ready()
+        times.append(time.perf_counter() - t0)
+    fwd = min(times)
+    n_steps = r.t.size
+
+    # numpy: same model, same step
+    m = _Model(*args, modes, 1e-4, False)
+    X = np.asarray(jax.jit(lambda: _Model(*args, modes, 1e-4, False).initial_state())())
+    P = {k: np.asarray(getattr(m, k)) for k in ("Phi_r", "Phi_b", "Xs", "w2_r", "w2_s", "w2_b",
+                                                  "grav_r", "grav_s", "grav_b", "z0", "offsets")}
+    k1, c1 = float(track.fastener_stiffness), float(track.fastener_damping)
+    k2, c2 = float(track.mortar_stiffness), float(track.mortar_damping)
+    k3, c3 = float(track.subgrade_stiffness), float(track.subgrade_damping)
+    G = float(m.hertz.G)
+    nr, ns, nb, n = m.nr, m.ns, m.nb, m.n
+    fl, sbn = m.fast_local, track.geometry.slab_base_node
+    L, x_start, v = track.length, track.x_start, 300 / 3.6
+    norm = float(m.rail_norm)
+    veh = jax.jit(lambda z, vv, p: jt.vehicle.vehicle_accelerations(vehicle, z, vv, p))
+    vehicle_np = lambda z, vv, p: np.asarray(veh(z, vv, p))  # noqa: E731  (10 DOFs: not the cost)
+
+    def accel(X, V, i):
+        a, b = nr, nr + n * ns
+        c = b + nb
+        zr = np.stack([X[:a], V[:a]]) @ P["Phi_r"].T
+        zs = np.stack([X[a:b].reshape(n, ns), V[a:b].reshape(n, ns)]) @ P["Xs"].T
+        zb = np.stack([X[b:c], V[b:c]]) @ P["Phi_b"].T
+        d1 = zr - zs[:, :, fl].reshape(2, -1)
+        f1 = k1 * d1[0] + c1 * d1[1]
+        d2 = zs - zb[:, sbn].reshape(zs.shape)
+        f2 = k2 * d2[0] + c2 * d2[1]
+        gap = zb[0] - P["z0"]
+        on = gap > 0
+        f3 = np.where(on, k3 * gap + c3 * zb[1], 0.0)
+        xw = 32.5 + P["offsets"] + v * i * 1e-4
+        sh = np.sqrt(2.0) * np.sin(np.pi * np.arange(1, nr + 1) * (xw - x_start)[:, None] / L) * norm
+        delta = X[c + 6:c + 10] - sh @ X[:a]
+        p = np.where(delta > 0, (np.maximum(delta, 0) / G) ** 1.5, 0.0)
+        Ar = P["grav_r"] - f1 @ P["Phi_r"] + p @ sh - P["w2_r"] * X[:a]
+        As = (P["grav_s"] + f1.reshape(n, -1) @ P["Xs"][fl] - f2 @ P["Xs"]
+              - P["w2_s"] * X[a:b].reshape(n, ns))
+        on_base = np.zeros(zb.shape[1])
+        np.add.at(on_base, sbn, f2.ravel())
+        Ab = P["grav_b"] + (on_base - f3) @ P["Phi_b"] - P["w2_b"] * X[b:c]
+        return np.concatenate([Ar, As.ravel(), Ab, vehicle_np(X[c:], V[c:], p)])
+
+    V = np.zeros_like(X)
+    A_prev = accel(X, V, 0)
+    t0 = time.perf_counter()
+    for i in range(numpy_steps):
+        A = accel(X, V, i)
+        X, V, A_prev = (X + 1e-4 * V + 1e-8 * (A - 0.5 * A_prev),
+                        V + 1e-4 * (1.5 * A - 0.5 * A_prev), A)
+    t_np = (time.perf_counter() - t0) / numpy_steps
+    # same algorithm, same numbers: the numpy state after numpy_steps vs the saved series
+    c = nr + n * ns + nb
+    drift = float(np.max(np.abs(X[c + 6:c + 10] - _wheel_z(compiled, args, numpy_steps))))
+    return dict(compile=compile_s, fwd=fwd, steps=n_steps, per_step_np=t_np,
+                temp=None if mem is None else mem.temp_size_in_bytes,
+                rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, drift=drift)
+
+
+def _wheel_z(compiled, args, step):
+    """Wheel displacements of the compiled run at ``step`` (its final carry is not returned,
+    so rerun the model for that many steps)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxtrack.dynamics import _Model
+    from jaxtrack.integrator import zhai_integrate
+
+    def run():
+        m = _Model(*args, compiled_modes(), 1e-4, False)
+        X0 = m.initial_state()
+        (X, _, _), _, _ = zhai_integrate(m.accel, m.fields, X0, jnp.zeros_like(X0), dt=1e-4,
+                                         n_blocks=step // 20, block=20)
+        return X[-4:]
+
+    return np.asarray(jax.jit(run)())
+
+
+def compiled_modes():
+    import jaxtrack as jt
+
+    return jt.ModeCounts.for_track(jt.Track())
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--numpy-steps", type=int, default=2000)
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        res = measure(args.numpy_steps)
+        print(repr(res))
+        return
+    import jax
+
+    print(f"device: {jax.devices()[0].device_kind}, float64; default run: 10-DOF car, "
+          "240 rail / 8 per slab / 120 base modes, dt = 1e-4 s")
+    for label, flags in (("XLA default threading", os.environ.get("XLA_FLAGS", "")),
+                         ("Eigen single-threaded", FLAGS)):
+        env = dict(os.environ, XLA_FLAGS=flags)
+        out = subprocess.run([sys.executable, __file__, "--child", "--numpy-steps",
+                              str(args.numpy_steps)], env=env, capture_output=True, text=True,
+                             check=True).stdout.strip().splitlines()[-1]
+        r = eval(out)  # our own child's repr of a dict of floats
+        per_step = r["fwd"] / r["steps"]
+        print(f"[{label}]")
+        print(f"  compile                 {r['compile']:8.2f} s")
+        print(f"  forward, {r['steps']} steps    {r['fwd']:8.3f} s   ({r['steps'] / r['fwd']:,.0f} steps/s)")
+        print(f"  numpy, same algorithm   {1e6 * r['per_step_np']:8.1f} us/step over {args.numpy_steps} steps")
+        print(f"  ratio numpy / jaxtrack  {r['per_step_np'] / per_step:8.1f}x per step "
+              f"(wheel states agree to {r['drift']:.1e} m after {args.numpy_steps} steps)")
+        if r["temp"] is not None:
+            print(f"  XLA temp buffers        {r['temp'] / 2**20:8.1f} MiB")
+        print(f"  peak RSS                {r['rss']:8.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
