@@ -11,6 +11,7 @@ the run is repeated with Eigen's multithreading off, as the CLI sets it.
 """
 
 import argparse
+import json
 import os
 import resource
 import subprocess
@@ -28,7 +29,7 @@ def measure(numpy_steps):
     import numpy as np
 
     import jaxtrack as jt
-    from jaxtrack.dynamics import _Model, _run
+    from jaxtrack.dynamics import _initial_state, _Model, _run
 
     track, vehicle, s = jt.Track(), jt.Vehicle(), jt.CosineSettlement()
     modes = jt.ModeCounts.for_track(track)
@@ -36,14 +37,15 @@ def measure(numpy_steps):
             jt.Hertz.worn(), jnp.asarray(32.5))
     kw = dict(modes=modes, dt=1e-4, perfect=False, n_blocks=500, block=20, checkpoint=False)
     t0 = time.perf_counter()
-    compiled = _run.lower(*args, **kw).compile()
+    X0 = _initial_state(*args, modes=modes, perfect=False)
+    compiled = _run.lower(*args, X0, **kw).compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
-    compiled(*args).wheel_force.block_until_ready()
+    compiled(*args, X0).wheel_force.block_until_ready()
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
-        r = compiled(*args)
+        r = compiled(*args, X0)
         r.wheel_force.block_until_ready()
         times.append(time.perf_counter() - t0)
     fwd = min(times)
@@ -51,7 +53,7 @@ def measure(numpy_steps):
 
     # numpy: same model, same step
     m = _Model(*args, modes, 1e-4, False)
-    X = np.asarray(jax.jit(lambda: _Model(*args, modes, 1e-4, False).initial_state())())
+    X = np.asarray(_initial_state(*args, modes=modes, perfect=False))
     P = {k: np.asarray(getattr(m, k)) for k in ("Phi_r", "Phi_b", "Xs", "w2_r", "w2_s", "w2_b",
                                                   "grav_r", "grav_s", "grav_b", "z0", "offsets")}
     k1, c1 = float(track.fastener_stiffness), float(track.fastener_damping)
@@ -88,48 +90,21 @@ def measure(numpy_steps):
         on_base = np.zeros(zb.shape[1])
         np.add.at(on_base, sbn, f2.ravel())
         Ab = P["grav_b"] + (on_base - f3) @ P["Phi_b"] - P["w2_b"] * X[b:c]
-        return np.concatenate([Ar, As.ravel(), Ab, vehicle_np(X[c:], V[c:], p)])
+        return np.concatenate([Ar, As.ravel(), Ab, vehicle_np(X[c:], V[c:], p)]), p
 
     V = np.zeros_like(X)
-    A_prev = accel(X, V, 0)
+    A_prev, _ = accel(X, V, 0)
     t0 = time.perf_counter()
     for i in range(numpy_steps):
-        A = accel(X, V, i)
+        A, p_last = accel(X, V, i)
         X, V, A_prev = (X + 1e-4 * V + 1e-8 * (A - 0.5 * A_prev),
                         V + 1e-4 * (1.5 * A - 0.5 * A_prev), A)
     t_np = (time.perf_counter() - t0) / numpy_steps
-    # same algorithm, same numbers: the numpy state after numpy_steps vs the saved series
-    c = nr + n * ns + nb
-    drift = float(np.max(np.abs(X[c + 6:c + 10] - _wheel_z(compiled, args, numpy_steps))))
-    return dict(compile=compile_s, fwd=fwd, steps=n_steps, per_step_np=t_np,
-                temp=None if mem is None else mem.temp_size_in_bytes,
-                rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, drift=drift)
-
-
-def _wheel_z(compiled, args, step):
-    """Wheel displacements of the compiled run at ``step`` (its final carry is not returned,
-    so rerun the model for that many steps)."""
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    from jaxtrack.dynamics import _Model
-    from jaxtrack.integrator import zhai_integrate
-
-    def run():
-        m = _Model(*args, compiled_modes(), 1e-4, False)
-        X0 = m.initial_state()
-        (X, _, _), _, _ = zhai_integrate(m.accel, m.fields, X0, jnp.zeros_like(X0), dt=1e-4,
-                                         n_blocks=step // 20, block=20)
-        return X[-4:]
-
-    return np.asarray(jax.jit(run)())
-
-
-def compiled_modes():
-    import jaxtrack as jt
-
-    return jt.ModeCounts.for_track(jt.Track())
+    # same algorithm, same numbers: the wheel forces of the last numpy step vs the saved series
+    diff = float(np.max(np.abs(p_last - np.asarray(r.wheel_force)[numpy_steps - 1])))
+    return dict(compile=compile_s, fwd=fwd, steps=int(n_steps), per_step_np=t_np,
+                temp=None if mem is None else int(mem.temp_size_in_bytes),
+                rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, diff=diff)
 
 
 def main():
@@ -139,7 +114,7 @@ def main():
     args = ap.parse_args()
     if args.child:
         res = measure(args.numpy_steps)
-        print(repr(res))
+        print(json.dumps(res))
         return
     import jax
 
@@ -151,14 +126,14 @@ def main():
         out = subprocess.run([sys.executable, __file__, "--child", "--numpy-steps",
                               str(args.numpy_steps)], env=env, capture_output=True, text=True,
                              check=True).stdout.strip().splitlines()[-1]
-        r = eval(out)  # our own child's repr of a dict of floats
+        r = json.loads(out)
         per_step = r["fwd"] / r["steps"]
         print(f"[{label}]")
         print(f"  compile                 {r['compile']:8.2f} s")
         print(f"  forward, {r['steps']} steps    {r['fwd']:8.3f} s   ({r['steps'] / r['fwd']:,.0f} steps/s)")
         print(f"  numpy, same algorithm   {1e6 * r['per_step_np']:8.1f} us/step over {args.numpy_steps} steps")
         print(f"  ratio numpy / jaxtrack  {r['per_step_np'] / per_step:8.1f}x per step "
-              f"(wheel states agree to {r['drift']:.1e} m after {args.numpy_steps} steps)")
+              f"(wheel forces agree to {r['diff']:.1e} N at step {args.numpy_steps})")
         if r["temp"] is not None:
             print(f"  XLA temp buffers        {r['temp'] / 2**20:8.1f} MiB")
         print(f"  peak RSS                {r['rss']:8.0f} MiB")

@@ -35,7 +35,7 @@ def _static_case(args):
         amplitude=args.amplitude_mm * 1e-3, wavelength=args.wavelength_m, centre=args.centre_m
     )
     law = contact_law(args.contact, args.smooth_width_mm * 1e-3)
-    return track, settlement, solve_static(track, settlement, contact=law)
+    return track, settlement, law, solve_static(track, settlement, contact=law)
 
 
 def _cmd_static(args) -> int:
@@ -46,7 +46,7 @@ def _cmd_static(args) -> int:
 
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    track, settlement, result = _static_case(args)
+    track, settlement, _, result = _static_case(args)
     if not bool(result.converged):
         why = "cycled between two contact sets" if bool(result.cycling) else "hit max_iter"
         print(f"warning: static contact iteration did not converge ({why})", file=sys.stderr)
@@ -89,14 +89,11 @@ def _cmd_run(args) -> int:
 
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    track, settlement, static = _static_case(args)
+    track, settlement, law, static = _static_case(args)
     summary = {"static": static_summary(static, track, settlement), "dynamic": {}}
     irregularity = None
     if args.irregularity == "chinese-hsr":
         irregularity = sample_irregularity(jax.random.PRNGKey(args.seed), track.x_start, track.x_end)
-    from .contact import contact_law
-
-    law = contact_law(args.contact, args.smooth_width_mm * 1e-3)
     speed = args.speed_kmh / 3.6
     results, leading = {}, {}
     for case, perfect in (("contact_failure", False), ("perfect_contact", True)):

@@ -29,7 +29,7 @@ from ._pytree import _concrete, check_range, pytree_dataclass, static
 from .contact import Bilateral, ExactContact
 from .integrator import zhai_integrate, zhai_stability_limit
 from .modal import ModeCounts, free_free_roots, free_free_shapes, sine_shapes
-from .settlement import UniformSettlement, check_on_track
+from .settlement import UniformSettlement, as_settlement, check_on_track
 from .static import _end_line, solve_static
 from .vehicle import (
     Vehicle,
@@ -99,7 +99,7 @@ def simulate(
     and the check is skipped (call ``check_time_step`` once instead).
     """
     vehicle = Vehicle() if vehicle is None else vehicle
-    settlement = UniformSettlement(0.0) if settlement is None else settlement
+    settlement = as_settlement(settlement)
     contact = ExactContact() if contact is None else contact
     hertz = Hertz.worn(float(vehicle.wheel_radius)) if hertz is None else hertz
     modes = ModeCounts.for_track(track) if modes is None else modes
@@ -110,11 +110,12 @@ def simulate(
     n_blocks = -(-n_steps // field_every)
     args = (track, vehicle, settlement, jnp.asarray(speed), contact, irregularity, hertz,
             jnp.asarray(x0))
-    static_args = dict(modes=modes, dt=float(dt), perfect=bool(perfect_contact))
+    static_args = dict(modes=modes, perfect=bool(perfect_contact))
+    X0 = _initial_state(*args, **static_args)
     if all(_concrete(leaf) is not None for leaf in jax.tree_util.tree_leaves(args)):
-        check_time_step(*args, **static_args)
-    return _run(*args, **static_args, n_blocks=n_blocks, block=int(field_every),
-                checkpoint=bool(checkpoint))
+        check_time_step(*args, **static_args, dt=float(dt), X0=X0)
+    return _run(*args, X0, **static_args, dt=float(dt), n_blocks=n_blocks,
+                block=int(field_every), checkpoint=bool(checkpoint))
 
 
 def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):
@@ -123,19 +124,18 @@ def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):
         b, d = Vehicle().wheelbase, Vehicle().bogie_distance
     offsets = np.array([0.0, -b, -d, -d - b], dtype=float)
     v, x_lead = _concrete(speed), _concrete(x0)
+    check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
     if x_lead is not None and x_lead + offsets[-1] < track.x_start:
         raise ValueError(f"x0 must put every wheelset on the track: x0 >= "
                          f"{track.x_start - offsets[-1]:g} m; got {float(x_lead):g} m")
     if duration is None:
         if v is None:
             raise ValueError("duration must be given when speed is traced (under jit/grad/vmap)")
-        check_range("speed", v, 0.0, lo_open=True, unit="m/s")
         section = getattr(settlement, "section", None)
         hi = float(section[1]) if section is not None else float(x_lead)
         duration = max(1.0, (hi + CLEARANCE - (float(x_lead) + offsets[-1])) / float(v))
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
     if v is not None and x_lead is not None:
-        check_range("speed", v, 0.0, lo_open=True, unit="m/s")
         end = float(x_lead) + float(v) * float(duration)
         if end > track.x_end:
             raise ValueError(
@@ -147,11 +147,10 @@ def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):
 
 @functools.partial(jax.jit, static_argnames=("modes", "dt", "perfect", "n_blocks", "block",
                                              "checkpoint"))
-def _run(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *, modes, dt,
+def _run(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, X0, *, modes, dt,
          perfect, n_blocks, block, checkpoint):
     model = _Model(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, modes,
                    dt, perfect)
-    X0 = model.initial_state()
     V0 = jnp.zeros_like(X0)
     _, outs, flds = zhai_integrate(model.accel, model.fields, X0, V0, dt=dt, n_blocks=n_blocks,
                                    block=block, checkpoint=checkpoint)
@@ -179,8 +178,16 @@ def _as_slice(idx):
     return idx
 
 
+@functools.partial(jax.jit, static_argnames=("modes", "perfect"))
+def _initial_state(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *, modes,
+                   perfect):
+    """The modal model's static equilibrium with the vehicle on it (the time step plays no part)."""
+    return _Model(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, modes,
+                  DEFAULT_DT, perfect).initial_state()
+
+
 def check_time_step(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *,
-                    modes, dt, perfect):
+                    modes, dt, perfect, X0=None):
     """Refuse a ``dt`` past the integrator's stability limit for the linearised model.
 
     The highest frequency w_max of the model linearised at the initial state
@@ -188,8 +195,10 @@ def check_time_step(track, vehicle, settlement, speed, contact, irregularity, he
     the static wheel load) and that mode's damping ratio zeta give the limit
     w_max dt <= zhai_stability_limit(zeta) (2.0 undamped).
     """
-    K, C, m = _linearised(track, vehicle, settlement, speed, contact, irregularity, hertz, x0,
-                          modes=modes, perfect=perfect)
+    args = (track, vehicle, settlement, speed, contact, irregularity, hertz, x0)
+    if X0 is None:
+        X0 = _initial_state(*args, modes=modes, perfect=perfect)
+    K, C, m = _linearised(*args, X0, modes=modes, perfect=perfect)
     K, C, m = np.asarray(K), np.asarray(C), np.asarray(m)
     s = 1.0 / np.sqrt(m)
     Ks = s[:, None] * K * s[None, :]
@@ -208,11 +217,10 @@ def check_time_step(track, vehicle, settlement, speed, contact, irregularity, he
 
 
 @functools.partial(jax.jit, static_argnames=("modes", "perfect"))
-def _linearised(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *, modes,
+def _linearised(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, X0, *, modes,
                 perfect):
     model = _Model(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, modes,
                    DEFAULT_DT, perfect)
-    X0 = model.initial_state()
     V0 = jnp.zeros_like(X0)
     m = model.mass_vector()
     KX = jax.jacfwd(lambda X: model.accel(X, V0, 0)[0])(X0)

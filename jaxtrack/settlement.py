@@ -17,6 +17,7 @@ __all__ = [
     "SettlementSum",
     "FreeFormSettlement",
     "UniformSettlement",
+    "as_settlement",
     "check_on_track",
 ]
 
@@ -124,6 +125,11 @@ class UniformSettlement:
         return jnp.full(jnp.shape(x), self.depth, dtype=jnp.result_type(self.depth, x))
 
     section = None
+
+
+def as_settlement(settlement):
+    """``None`` means level subgrade: no settlement anywhere."""
+    return UniformSettlement(0.0) if settlement is None else settlement
 
 
 def check_on_track(settlement, track) -> None:

@@ -33,7 +33,7 @@ import numpy as np
 from ._pytree import check_finite, check_range, pytree_dataclass, static
 from .contact import ExactContact
 from .influence import chord_flexibility, simply_supported_point, simply_supported_uniform
-from .settlement import UniformSettlement, check_on_track
+from .settlement import as_settlement, check_on_track
 from .track import Track
 
 __all__ = ["StaticResult", "solve_static", "rail_deflection_at", "base_deflection_at"]
@@ -83,7 +83,7 @@ def solve_static(
     means the contact set repeated. Works under ``jit``, ``vmap`` and ``grad``.
     """
     contact = ExactContact() if contact is None else contact
-    settlement = _or_none(settlement)
+    settlement = as_settlement(settlement)
     check_on_track(settlement, track)
     if rail_loads_x is None:
         rail_loads_x = jnp.zeros((0,))
@@ -274,7 +274,7 @@ def rail_deflection_at(result: StaticResult, track: Track, settlement, x):
     w = -simply_supported_point(s[..., None], xr, L, EI) @ result.fastener_force
     w += simply_supported_point(s[..., None], result.rail_loads_x - geo.x_start, L, EI) @ result.rail_loads
     w += track.rail_weight * simply_supported_uniform(s, L, EI)
-    return w + _end_line(track, _or_none(settlement))(jnp.asarray(x))
+    return w + _end_line(track, as_settlement(settlement))(jnp.asarray(x))
 
 
 def base_deflection_at(result: StaticResult, track: Track, settlement, x):
@@ -287,10 +287,6 @@ def base_deflection_at(result: StaticResult, track: Track, settlement, x):
     down -= result.subgrade_force
     w = simply_supported_point(s[..., None], xb, L, EI) @ down
     w += track.base_mass * track.g * simply_supported_uniform(s, L, EI)
-    return w + _end_line(track, _or_none(settlement))(jnp.asarray(x))
-
-
-def _or_none(settlement):
-    return UniformSettlement(0.0) if settlement is None else settlement
+    return w + _end_line(track, as_settlement(settlement))(jnp.asarray(x))
 
 
