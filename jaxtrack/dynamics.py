@@ -157,16 +157,28 @@ def _run(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, X0
     nt = n_blocks * block
     geo = track.geometry
     return DynamicResult(
-        t=dt * jnp.arange(nt), wheel_x=outs["wheel_x"], wheel_force=outs["wheel_force"],
-        carbody_acc=outs["carbody_acc"], carbody_pitch_acc=outs["carbody_pitch_acc"],
-        bogie_acc=outs["bogie_acc"], rail_under_wheel=outs["rail_under_wheel"],
-        max_fastener_force=outs["max_fastener_force"],
-        max_subgrade_force=outs["max_subgrade_force"],
+        t=dt * jnp.arange(nt), **_unpack_series(outs),
         field_t=dt * block * jnp.arange(n_blocks), x_rail=jnp.asarray(geo.x_rail),
         rail_field=flds["rail"], fastener_field=flds["fastener"],
         x_base=jnp.asarray(geo.x_base), subgrade_field=flds["subgrade"],
         static_wheel_load=model.static_wheel_load, dt=dt,
     )
+
+
+# columns of the per-step output row: (name, width); width 0 means a scalar series
+_SERIES = (("wheel_x", 4), ("wheel_force", 4), ("carbody_acc", 0), ("carbody_pitch_acc", 0),
+           ("bogie_acc", 2), ("rail_under_wheel", 4), ("max_fastener_force", 0),
+           ("max_subgrade_force", 0))
+
+
+def _unpack_series(rows):
+    out, col = {}, 0
+    for name, width in _SERIES:
+        out[name] = rows[:, col:col + max(width, 1)]
+        if width == 0:
+            out[name] = out[name][:, 0]
+        col += max(width, 1)
+    return out
 
 
 def _as_slice(idx):
@@ -285,6 +297,12 @@ class _Model:
         else:
             self.z0 = settlement(x_base) - self.line(x_base)
         self.offsets = wheel_offsets(vehicle)
+        # Eq. 9 is affine in (z, v, wheel forces): one (10, 24) product per step
+        # instead of some thirty scalar kernels, which cost a third of the step
+        zeros = (jnp.zeros(10), jnp.zeros(10), jnp.zeros(4))
+        veh = functools.partial(vehicle_accelerations, vehicle)
+        self.veh_gravity = veh(*zeros)
+        self.veh_matrix = jnp.concatenate(jax.jacfwd(veh, argnums=(0, 1, 2))(*zeros), axis=1)
         self.static_wheel_load = vehicle.static_wheel_load
         self.n_track = self.nr + n * self.ns + self.nb
 
@@ -367,13 +385,11 @@ class _Model:
         delta = zv[6:10] - rail_w - self.irregularity_at(xw)
         p = self.hertz.force(delta)
         A_track = self._track_accel(X, f1, f2, f3, shapes, p)
-        A_veh = vehicle_accelerations(self.vehicle, zv, vv, p)
-        out = {
-            "wheel_x": xw, "wheel_force": p, "carbody_acc": A_veh[0],
-            "carbody_pitch_acc": A_veh[1], "bogie_acc": A_veh[jnp.array([2, 4])],
-            "rail_under_wheel": rail_w, "max_fastener_force": jnp.max(f1),
-            "max_subgrade_force": jnp.max(f3),
-        }
+        A_veh = self.veh_gravity + self.veh_matrix @ jnp.concatenate([zv, vv, p])
+        # one row per step, not one buffer per series: each stacked output is
+        # its own kernel inside the scan (column layout: _SERIES)
+        out = jnp.concatenate([xw, p, A_veh[:1], A_veh[1:2], A_veh[jnp.array([2, 4])], rail_w,
+                               jnp.max(f1)[None], jnp.max(f3)[None]])
         return jnp.concatenate([A_track, A_veh]), out
 
     def fields(self, X, V, n):
