@@ -50,6 +50,11 @@ def measure(numpy_steps):
         times.append(time.perf_counter() - t0)
     fwd = min(times)
     n_steps = r.t.size
+    # the whole plain call: initial state, time-step check and run
+    jt.simulate(track, vehicle, s).wheel_force.block_until_ready()
+    t0 = time.perf_counter()
+    jt.simulate(track, vehicle, s).wheel_force.block_until_ready()
+    end_to_end = time.perf_counter() - t0
 
     # numpy: same model, same step
     m = _Model(*args, modes, 1e-4, False)
@@ -64,8 +69,7 @@ def measure(numpy_steps):
     fl, sbn = m.fast_local, track.geometry.slab_base_node
     L, x_start, v = track.length, track.x_start, 300 / 3.6
     norm = float(m.rail_norm)
-    veh = jax.jit(lambda z, vv, p: jt.vehicle.vehicle_accelerations(vehicle, z, vv, p))
-    vehicle_np = lambda z, vv, p: np.asarray(veh(z, vv, p))  # noqa: E731  (10 DOFs: not the cost)
+    veh_g, veh_M = np.asarray(m.veh_gravity), np.asarray(m.veh_matrix)
 
     def accel(X, V, i):
         a, b = nr, nr + n * ns
@@ -90,7 +94,7 @@ def measure(numpy_steps):
         on_base = np.zeros(zb.shape[1])
         np.add.at(on_base, sbn, f2.ravel())
         Ab = P["grav_b"] + (on_base - f3) @ P["Phi_b"] - P["w2_b"] * X[b:c]
-        return np.concatenate([Ar, As.ravel(), Ab, vehicle_np(X[c:], V[c:], p)]), p
+        return np.concatenate([Ar, As.ravel(), Ab, veh_g + veh_M @ np.concatenate([X[c:], V[c:], p])]), p
 
     V = np.zeros_like(X)
     A_prev, _ = accel(X, V, 0)
@@ -102,7 +106,7 @@ def measure(numpy_steps):
     t_np = (time.perf_counter() - t0) / numpy_steps
     # same algorithm, same numbers: the wheel forces of the last numpy step vs the saved series
     diff = float(np.max(np.abs(p_last - np.asarray(r.wheel_force)[numpy_steps - 1])))
-    return dict(compile=compile_s, fwd=fwd, steps=int(n_steps), per_step_np=t_np,
+    return dict(compile=compile_s, fwd=fwd, end_to_end=end_to_end, steps=int(n_steps), per_step_np=t_np,
                 temp=None if mem is None else int(mem.temp_size_in_bytes),
                 rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, diff=diff)
 
@@ -131,6 +135,7 @@ def main():
         print(f"[{label}]")
         print(f"  compile                 {r['compile']:8.2f} s")
         print(f"  forward, {r['steps']} steps    {r['fwd']:8.3f} s   ({r['steps'] / r['fwd']:,.0f} steps/s)")
+        print(f"  simulate() end to end   {r['end_to_end']:8.3f} s   (+ initial state and dt check)")
         print(f"  numpy, same algorithm   {1e6 * r['per_step_np']:8.1f} us/step over {args.numpy_steps} steps")
         print(f"  ratio numpy / jaxtrack  {r['per_step_np'] / per_step:8.1f}x per step "
               f"(wheel forces agree to {r['diff']:.1e} N at step {args.numpy_steps})")
