@@ -35,7 +35,7 @@ def measure(numpy_steps):
     modes = jt.ModeCounts.for_track(track)
     args = (track, vehicle, s, jnp.asarray(300 / 3.6), jt.ExactContact(), None,
             jt.Hertz.worn(), jnp.asarray(32.5))
-    kw = dict(modes=modes, dt=1e-4, perfect=False, n_blocks=500, block=20, checkpoint=False)
+    kw = dict(modes=modes, dt=1e-4, perfect=False, n_blocks=500, block=20, checkpoint="step")
     t0 = time.perf_counter()
     X0 = _initial_state(*args, modes=modes, perfect=False)
     compiled = _run.lower(*args, X0, **kw).compile()

@@ -86,7 +86,7 @@ def simulate(
     duration: float | None = None,
     x0: float = DEFAULT_X0,
     field_every: int = FIELD_EVERY,
-    checkpoint: bool = False,
+    checkpoint: str | None = "step",
 ) -> DynamicResult:
     """Run the vehicle over the settled track at constant ``speed`` (m/s).
 
@@ -97,6 +97,8 @@ def simulate(
     In a plain call ``dt`` is checked against the stability limit of the
     linearised model; under ``jit``/``grad`` the caller's values are traced
     and the check is skipped (call ``check_time_step`` once instead).
+    ``checkpoint`` chooses the reverse-mode memory strategy (see
+    ``jaxtrack.integrator``); it does not change forward runs.
     """
     vehicle = Vehicle() if vehicle is None else vehicle
     settlement = as_settlement(settlement)
@@ -115,7 +117,7 @@ def simulate(
     if all(_concrete(leaf) is not None for leaf in jax.tree_util.tree_leaves(args)):
         check_time_step(*args, **static_args, dt=float(dt), X0=X0)
     return _run(*args, X0, **static_args, dt=float(dt), n_blocks=n_blocks,
-                block=int(field_every), checkpoint=bool(checkpoint))
+                block=int(field_every), checkpoint=checkpoint)
 
 
 def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):

@@ -8,9 +8,19 @@ does exactly that without a branch. One acceleration evaluation per step.
 
 The loop carry is ``(X, V, A_prev)``. Small per-step outputs are stacked by
 the inner scan over ``block`` steps; larger "field" outputs are taken once per
-block by the outer scan, so the full state of every step is never kept. With
-``checkpoint=True`` the inner scan is rematerialised in reverse mode, so
-memory grows with the number of blocks, not of steps.
+block by the outer scan, so the full state of every step is never kept.
+
+Reverse mode (``checkpoint``; forward runs are unaffected):
+
+* ``"step"`` (default): each step is rematerialised, so the only residual kept
+  per step is the carry, 3 x n_dof floats (146 MB for the default 10 000-step
+  run). On XLA's CPU backend this is also the fastest: stacking the dozens of
+  per-step residuals costs more kernels than recomputing the step (measured:
+  gradient 2.5x the forward time, against 3.3x without rematerialisation).
+* ``"nested"``: blocks are rematerialised too (binomial-style two levels), so
+  memory grows with the number of blocks plus one block, not with the steps;
+  ~30 % slower than ``"step"``. For runs much longer than the default.
+* ``None``: plain reverse mode, every residual of every step kept.
 """
 
 from __future__ import annotations
@@ -22,8 +32,11 @@ import numpy as np
 __all__ = ["zhai_integrate", "zhai_spectral_radius", "zhai_stability_limit"]
 
 
+CHECKPOINTS = (None, "step", "nested")
+
+
 def zhai_integrate(accel, fields, X0, V0, *, dt, n_blocks, block, psi=0.5, phi=0.5,
-                   checkpoint=False):
+                   checkpoint="step"):
     """Integrate ``n_blocks * block`` steps.
 
     ``accel(X, V, n) -> (A, out)`` gives the accelerations at step ``n`` and a
@@ -40,10 +53,14 @@ def zhai_integrate(accel, fields, X0, V0, *, dt, n_blocks, block, psi=0.5, phi=0
         V_next = V + dt * ((1.0 + phi) * A - phi * A_prev)
         return (X_next, V_next, A), out
 
-    def run_block(carry, steps):
-        return jax.lax.scan(step, carry, steps)
+    if checkpoint not in CHECKPOINTS:
+        raise ValueError(f"checkpoint must be one of {CHECKPOINTS}; got {checkpoint!r}")
+    inner = step if checkpoint is None else jax.checkpoint(step)
 
-    if checkpoint:
+    def run_block(carry, steps):
+        return jax.lax.scan(inner, carry, steps)
+
+    if checkpoint == "nested":
         run_block = jax.checkpoint(run_block)
 
     def outer(carry, b):

@@ -1,0 +1,85 @@
+"""Scalar metrics of a run, usable under ``grad``, ``jacfwd`` and ``vmap``.
+
+Each peak has an exact version (``jnp.max``: its gradient flows through the one
+time step and wheel where the peak sits) and a smooth one,
+``smooth_max(x, scale) = scale * logsumexp(x / scale)``. The smooth maximum is
+never below the exact one and at most ``scale * ln(n)`` above it for n
+samples; in practice ``scale * ln(k)`` for the k samples within a few
+``scale`` of the peak. Its gradient spreads over those samples, which keeps it
+continuous when the peak jumps from one wheel or time to another. Default
+scales (a few per cent of the quantity's range in the paper's example):
+100 N for forces, 0.005 m/s^2 for accelerations, 0.001 for unloading rates.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+__all__ = [
+    "smooth_max",
+    "peak_wheel_force",
+    "peak_carbody_acc",
+    "unloading_rate",
+    "rms_carbody_acc",
+    "peak_subgrade_force",
+    "smooth_unsupported_length",
+    "FORCE_SCALE",
+    "ACC_SCALE",
+    "RATE_SCALE",
+]
+
+FORCE_SCALE = 100.0  # N
+ACC_SCALE = 0.005  # m/s^2
+RATE_SCALE = 0.001  # 1 (unloading rate is dimensionless)
+
+
+def smooth_max(x, scale):
+    """``scale * logsumexp(x / scale)`` over all elements: a smooth upper bound of max(x)."""
+    return scale * jax.nn.logsumexp(jnp.ravel(x) / scale)
+
+
+def _peak(x, smooth, scale):
+    return smooth_max(x, scale) if smooth else jnp.max(x)
+
+
+def peak_wheel_force(result, smooth=False, scale=FORCE_SCALE):
+    """Largest wheel-rail force over all wheels and the run (N)."""
+    return _peak(result.wheel_force, smooth, scale)
+
+
+def peak_carbody_acc(result, smooth=False, scale=ACC_SCALE):
+    """Largest |car-body acceleration| at the body centre (m/s^2)."""
+    a = result.carbody_acc
+    return _peak(jnp.concatenate([a, -a]), smooth, scale)
+
+
+def unloading_rate(result, smooth=False, scale=RATE_SCALE):
+    """Largest wheel unloading rate (P0 - P) / P0 over wheels and time (1)."""
+    rate = 1.0 - result.wheel_force / result.static_wheel_load
+    return _peak(rate, smooth, scale)
+
+
+def rms_carbody_acc(result):
+    """Root mean square of the car-body acceleration over the run (m/s^2)."""
+    return jnp.sqrt(jnp.mean(result.carbody_acc**2))
+
+
+def peak_subgrade_force(result, smooth=False, scale=FORCE_SCALE):
+    """Largest subgrade spring force over the track and the run (N)."""
+    return _peak(result.max_subgrade_force, smooth, scale)
+
+
+def smooth_unsupported_length(static_result, track, width, window=None):
+    """Length (m) of subgrade without contact, each node counting sigmoid(-g / width) of its
+    tributary length; ``window = (lo, hi)`` restricts it to that stretch of track.
+
+    Tends to the node count of the exact contact set times the grid spacing as
+    ``width`` goes to 0, and is smooth in every parameter for width > 0.
+    """
+    g = static_result.z_base - static_result.settlement
+    free = jax.nn.sigmoid(-g / width)
+    if window is not None:
+        x = static_result.x_base
+        free = jnp.where((x >= window[0]) & (x <= window[1]), free, 0.0)
+    return track.grid_spacing * jnp.sum(free)
