@@ -103,3 +103,44 @@ def test_smooth_maxima_bound_the_exact_ones():
     st = jt.solve_static(TRACK, jt.CosineSettlement(*P0[:3]))
     free = float(np.sum(np.asarray(st.contact) == 0)) * TRACK.grid_spacing
     assert float(metrics.smooth_unsupported_length(st, TRACK, 1e-9)) == pytest.approx(free, abs=TRACK.grid_spacing)
+
+
+TRACK_LEAVES = ("fastener_stiffness", "mortar_E", "subgrade_damping", "slab_E", "base_E")
+
+
+def test_gradient_with_respect_to_track_leaves():
+    """k1, k2 (via the mortar modulus), c3, slab and base EI (via E): jacfwd vs central
+    differences on a 0.05 s run over the section. Step 1e-4 x value: the peak barely
+    moves with the mortar modulus (1.6e-8 N/Pa), so a smaller step drowns in round-off;
+    tolerance 1e-3."""
+    base = np.array([float(getattr(TRACK, n)) for n in TRACK_LEAVES])
+    s = jt.CosineSettlement(*P0[:3])
+
+    def peak(v):
+        track = dataclasses.replace(TRACK, **dict(zip(TRACK_LEAVES, v)))
+        r = jt.simulate(track, VEHICLE, s, contact=SMOOTH, x0=66.0, duration=0.05)
+        return metrics.peak_wheel_force(r, smooth=True)
+
+    J = np.asarray(jax.jacfwd(peak)(jnp.asarray(base)))
+    for i, name in enumerate(TRACK_LEAVES):
+        e = np.zeros(len(base))
+        e[i] = 1e-4 * base[i]
+        fd = (float(peak(base + e)) - float(peak(base - e))) / (2 * e[i])
+        assert J[i] == pytest.approx(fd, rel=1e-3), name
+
+
+def test_gradient_with_respect_to_free_form_nodes():
+    """A nodal settlement profile: one reverse pass gives every node's sensitivity."""
+    def peak(values):
+        s = jt.FreeFormSettlement(values, start=64.0, stop=76.0)
+        r = jt.simulate(TRACK, VEHICLE, s, contact=SMOOTH, x0=60.0, duration=0.1)
+        return metrics.peak_wheel_force(r, smooth=True)
+
+    v0 = 0.008 * np.sin(np.pi * np.arange(1, 12) / 12)
+    g = np.asarray(jax.grad(peak)(jnp.asarray(v0)))
+    assert np.all(np.isfinite(g)) and np.count_nonzero(g) >= 8
+    k = int(np.argmax(np.abs(g)))
+    e = np.zeros_like(v0)
+    e[k] = 1e-8
+    fd = (float(peak(v0 + e)) - float(peak(v0 - e))) / 2e-8
+    assert g[k] == pytest.approx(fd, rel=1e-3)
