@@ -1,5 +1,6 @@
 """jaxtrack: differentiable vehicle-slab track dynamics over settled subgrade."""
 
+from ._xla import avoid_cpu_scheduler_deadlock
 from .contact import ExactContact, SmoothContact
 from .dynamics import DynamicResult, check_time_step, simulate
 from .irregularity import Irregularity, sample_irregularity
@@ -11,9 +12,13 @@ from .settlement import (
     UniformSettlement,
 )
 from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
+from .sweep import SweepResult, settlement_limits, sweep
 from .track import Track
 from .vehicle import Vehicle
 from .wheelrail import Hertz
+
+# importing the modules above starts no computation; this must run before anything does
+avoid_cpu_scheduler_deadlock()
 
 __all__ = [
     "CosineSettlement",
@@ -29,10 +34,13 @@ __all__ = [
     "SettlementSum",
     "SmoothContact",
     "StaticResult",
+    "SweepResult",
     "Track",
     "UniformSettlement",
     "Vehicle",
     "base_deflection_at",
     "rail_deflection_at",
+    "settlement_limits",
     "solve_static",
+    "sweep",
 ]

@@ -7,6 +7,8 @@ import json
 import pathlib
 import sys
 
+import numpy as np
+
 __all__ = ["main"]
 
 
@@ -139,6 +141,83 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def parse_grid(spec: str, option: str):
+    """``start:stop:count`` (evenly spaced, inclusive) or ``a,b,c``, as floats."""
+    try:
+        if ":" in spec:
+            parts = spec.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+            if count < 1 or (count == 1 and start != stop) or stop < start:
+                raise ValueError
+            values = [start] if count == 1 else list(np.linspace(start, stop, count))
+        else:
+            values = [float(v) for v in spec.split(",")]
+    except ValueError:
+        raise ValueError(
+            f"{option} must be START:STOP:COUNT (STOP >= START, COUNT >= 1 whole) or a comma "
+            f"list of numbers; got {spec!r}"
+        ) from None
+    if not all(np.isfinite(values)):
+        raise ValueError(f"{option} must be finite numbers; got {spec!r}")
+    return np.asarray(values)
+
+
+def _cmd_sweep(args) -> int:
+    import csv
+
+    from .plotting import plot_limit_curves, plot_sweep_metric
+    from .sweep import DEFAULT_LIMITS, SWEEP_METRICS, settlement_limits, sweep
+
+    amplitudes = 1e-3 * parse_grid(args.amplitude_mm, "--amplitude-mm")
+    wavelengths = parse_grid(args.wavelength_m, "--wavelength-m")
+    speeds = parse_grid(args.speed_kmh, "--speed-kmh") / 3.6
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = sweep(amplitudes, wavelengths, speeds, centre=args.centre_m,
+                   chunk_size=args.chunk_size)
+    limits = dict(DEFAULT_LIMITS)
+    if args.max_carbody_acc is not None:
+        limits["max_carbody_acc"] = args.max_carbody_acc
+    if args.max_unloading_rate is not None:
+        limits["max_unloading_rate"] = args.max_unloading_rate
+    amp, status = settlement_limits(result, limits)
+
+    # edges: mm, kN, km/h, named in every column
+    columns = {
+        "speed_kmh": lambda r: 3.6 * r["speed"], "wavelength_m": lambda r: r["wavelength"],
+        "amplitude_mm": lambda r: 1e3 * r["amplitude"],
+    }
+    convert = {"N": ("kN", 1e-3), "m": ("mm", 1e3), "m/s^2": ("m_s2", 1.0), "1": ("", 1.0)}
+    for name, unit in SWEEP_METRICS.items():
+        suffix, factor = convert[unit]
+        if name == "static_unsupported_length":
+            suffix, factor = "m", 1.0
+        key = f"{name}_{suffix}" if suffix else name
+        columns[key] = lambda r, n=name, f=factor: f * r[n]
+    with open(out / "sweep.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(columns)
+        for row in result.rows():
+            w.writerow([f"{fn(row):.6g}" for fn in columns.values()])
+    np.savez(out / "sweep.npz", amplitude_m=result.amplitudes, wavelength_m=result.wavelengths,
+             speed_m_s=result.speeds, limit_amplitude_m=amp, limit_status=status,
+             duration_s=result.duration, **{f"{k}_SI": v for k, v in result.metrics.items()})
+    for name in SWEEP_METRICS:
+        plot_sweep_metric(result, name, out / f"sweep_{name}.png")
+    plot_limit_curves(result, amp, status, limits, out / "sweep_limits.png")
+    print(f"{amplitudes.size * wavelengths.size * speeds.size} cases in {result.seconds:.1f} s; "
+          f"limits: " + ", ".join(f"{k} <= {v:g}" for k, v in limits.items()))
+    print(f"  {'speed km/h':>10s} {'wavelength m':>13s} {'limit amplitude mm':>20s}")
+    for i, v in enumerate(speeds):
+        for j, s in enumerate(wavelengths):
+            note = {0: "", 1: " (no limit reached: >=)", -1: " (smallest amplitude fails: <=)"}
+            print(f"  {3.6 * v:10.4g} {s:13.4g} {1e3 * amp[i, j]:20.4g}{note[int(status[i, j])]}")
+    print(f"wrote {out}/sweep.csv, sweep.npz, sweep_*.png")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="jaxtrack", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -154,6 +233,18 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the irregularity sample")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("sweep", help="grid of runs over amplitude x wavelength (x speed)")
+    p.add_argument("--amplitude-mm", default="5:30:6", help="START:STOP:COUNT or a,b,c (mm)")
+    p.add_argument("--wavelength-m", default="5:40:8", help="START:STOP:COUNT or a,b,c (m)")
+    p.add_argument("--speed-kmh", default="300", help="START:STOP:COUNT or a,b,c (km/h)")
+    p.add_argument("--centre-m", type=float, default=70.0, help="centre of the section (m)")
+    p.add_argument("--chunk-size", type=int, default=None, help="cases per vmap batch")
+    p.add_argument("--max-carbody-acc", type=float, default=None,
+                   help="limit on car-body acceleration (m/s^2; default 1.3)")
+    p.add_argument("--max-unloading-rate", type=float, default=None,
+                   help="limit on wheel unloading rate (default 0.6)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_cmd_sweep)
     args = parser.parse_args(argv)
     _enable_x64()
     try:

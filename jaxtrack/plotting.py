@@ -145,3 +145,53 @@ def plot_force_maps(result, window, path):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+_SWEEP_LABELS = {
+    "max_wheel_force": ("max wheel force (kN)", 1e-3),
+    "min_wheel_force": ("min wheel force (kN)", 1e-3),
+    "max_unloading_rate": ("max wheel unloading rate (-)", 1.0),
+    "max_carbody_acc": ("max car-body acceleration (m/s²)", 1.0),
+    "max_rail_displacement": ("max rail displacement (mm)", 1e3),
+    "max_subgrade_force": ("max subgrade force (kN)", 1e-3),
+    "static_max_gap": ("static max gap (mm)", 1e3),
+    "static_unsupported_length": ("static unsupported length (m)", 1.0),
+}
+
+
+def plot_sweep_metric(result, name, path):
+    """Heat map of one metric over amplitude x wavelength, one panel per speed."""
+    label, scale = _SWEEP_LABELS[name]
+    n = result.speeds.size
+    fig, axes = plt.subplots(1, n, figsize=(4.5 * n + 1, 4), squeeze=False)
+    data = scale * result.metrics[name]
+    vmin, vmax = float(np.min(data)), float(np.max(data))
+    for ax, v, panel in zip(axes[0], result.speeds, data):
+        m = ax.pcolormesh(1e3 * result.amplitudes, result.wavelengths, panel, shading="auto",
+                          vmin=vmin, vmax=vmax, cmap="viridis")
+        ax.set_title(f"{3.6 * v:g} km/h", fontsize=10)
+        ax.set_xlabel("settlement amplitude (mm)")
+    axes[0, 0].set_ylabel("settlement wavelength (m)")
+    fig.colorbar(m, ax=axes[0].tolist(), label=label)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_limit_curves(result, amplitude, status, limits, path):
+    """Largest acceptable amplitude against wavelength, one curve per speed."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for v, amp, st in zip(result.speeds, amplitude, status):
+        line, = ax.plot(result.wavelengths, 1e3 * amp, "o-", label=f"{3.6 * v:g} km/h")
+        above = st == 1
+        if above.any():
+            ax.plot(result.wavelengths[above], 1e3 * amp[above], "^", color=line.get_color(),
+                    ms=9, label=f"{3.6 * v:g} km/h: no limit reached on the grid")
+    crit = ", ".join(f"{k} <= {v:g}" for k, v in limits.items())
+    ax.set_title(f"largest acceptable settlement amplitude ({crit})", fontsize=9)
+    ax.set_xlabel("settlement wavelength (m)")
+    ax.set_ylabel("amplitude limit (mm)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

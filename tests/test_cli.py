@@ -60,3 +60,30 @@ def test_run_command_writes_summary_and_series(tmp_path):
     for name in ("fig10_static_deflections", "fig11_static_forces", "fig12_vehicle_response",
                  "fig13_rail_displacement", "fig14_force_maps"):
         assert (out / f"{name}.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_sweep_command(tmp_path, capsys):
+    import csv
+
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--amplitude-mm", "5,10", "--wavelength-m", "10", "--out", str(out)]) == 0
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    assert len(rows) == 2
+    assert {"speed_kmh", "wavelength_m", "amplitude_mm", "max_wheel_force_kN",
+            "max_carbody_acc_m_s2", "static_max_gap_mm"} <= set(rows[0])
+    # the 10 mm / 10 m row is the paper's case: the same numbers as jaxtrack run
+    track = jt.Track().centred_on(70.0)
+    s = jt.CosineSettlement(0.010, 10.0, 70.0)
+    r = jt.simulate(track, jt.Vehicle(), s)
+    assert float(rows[1]["max_wheel_force_kN"]) == pytest.approx(float(np.max(r.wheel_force)) * 1e-3, rel=1e-5)
+    for name in ("sweep_limits", "sweep_max_wheel_force", "sweep_static_max_gap"):
+        assert (out / f"{name}.png").stat().st_size > 10_000
+    data = np.load(out / "sweep.npz")
+    assert data["limit_amplitude_m"].shape == (1, 1)
+    assert "limit amplitude mm" in capsys.readouterr().out
+
+
+def test_sweep_command_bad_grid(tmp_path, capsys):
+    assert main(["sweep", "--wavelength-m", "5:40", "--out", str(tmp_path)]) == 2
+    assert "--wavelength-m must be START:STOP:COUNT" in capsys.readouterr().err

@@ -1,0 +1,38 @@
+"""A workaround for a deadlock in XLA's CPU runtime, applied before JAX starts its backend.
+
+With jaxlib 0.10 on CPU, vmapped batches of this model (static solve with its
+while loops and LAPACK calls, then the integrator) hang at random on a later
+execution of the same executable: no CPU use, never returns (reproduced 4 of 4
+times at batch 4; tests/test_sweep.py keeps a regression case). XLA's
+concurrency-optimised scheduler is the trigger: with it off, 16 of 16 runs
+finished, and the default run's speed is unchanged (0.66 s both ways).
+
+The flag can only take effect before the backend initialises, so it is added to
+XLA_FLAGS when jaxtrack is imported, unless the user already chose a value. If
+the backend is already running, we warn instead of silently doing nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+FLAG = "xla_cpu_enable_concurrency_optimized_scheduler"
+
+
+def avoid_cpu_scheduler_deadlock() -> None:
+    flags = os.environ.get("XLA_FLAGS", "")
+    if FLAG in flags:
+        return
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        warnings.warn(
+            f"jaxtrack: JAX's backend started before jaxtrack was imported, so --{FLAG}=false "
+            "could not be set; batched runs (sweep) may hang on CPU. Import jaxtrack first or "
+            f"set XLA_FLAGS=--{FLAG}=false.",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} --{FLAG}=false".strip()

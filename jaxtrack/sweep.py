@@ -1,0 +1,255 @@
+"""Grids of runs: settlement amplitude x wavelength (x speed), vmapped, chunked and sharded.
+
+Every case of a grid runs the static stage and the dynamics (contact failure)
+and reduces to a few numbers (``SWEEP_METRICS``). Cases are evaluated as one
+``vmap`` batch per chunk; the chunk size follows from a memory budget and the
+compiled per-case footprint; each chunk's batch axis is sharded over all
+devices (a 1-D ``Mesh``), so the same code runs on one device, several local
+ones, or many hosts after ``jax.distributed.initialize()``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ._pytree import check_range
+from .contact import ExactContact
+from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, check_time_step, simulate
+from .metrics import unloading_rate
+from .modal import ModeCounts
+from .settlement import CosineSettlement, check_on_track
+from .static import solve_static
+from .track import Track
+from .vehicle import Vehicle, wheel_offsets
+from .wheelrail import Hertz
+
+__all__ = ["SweepResult", "sweep", "settlement_limits", "SWEEP_METRICS", "DEFAULT_LIMITS"]
+
+# name: unit of the SI value
+SWEEP_METRICS = {
+    "max_wheel_force": "N",
+    "min_wheel_force": "N",
+    "max_unloading_rate": "1",
+    "max_carbody_acc": "m/s^2",
+    "max_rail_displacement": "m",
+    "max_subgrade_force": "N",
+    "static_max_gap": "m",
+    "static_unsupported_length": "m",
+}
+
+# Limits commonly applied to high-speed lines in Chinese practice (override as needed):
+# wheel unloading rate dP/P <= 0.6 (GB/T 5599, TB 10761 running-safety criterion) and
+# vertical car-body acceleration <= 1.3 m/s^2 (TB 10621 high-speed design code,
+# ride-comfort criterion for the vertical direction).
+DEFAULT_LIMITS = {"max_unloading_rate": 0.6, "max_carbody_acc": 1.3}
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepResult:
+    """Metrics (SI) on the grid: each array has shape (n_speed, n_wavelength, n_amplitude)."""
+
+    amplitudes: np.ndarray  # m
+    wavelengths: np.ndarray  # m
+    speeds: np.ndarray  # m/s
+    metrics: dict
+    duration: float  # s, common to every case
+    seconds: float  # wall time of the sweep
+
+    def rows(self):
+        """One dict per case, in the order speed, wavelength, amplitude."""
+        out = []
+        for i, v in enumerate(self.speeds):
+            for j, s in enumerate(self.wavelengths):
+                for k, a in enumerate(self.amplitudes):
+                    row = {"speed": float(v), "wavelength": float(s), "amplitude": float(a)}
+                    row.update({m: float(x[i, j, k]) for m, x in self.metrics.items()})
+                    out.append(row)
+        return out
+
+
+def sweep(
+    amplitudes,
+    wavelengths,
+    speeds=(300.0 / 3.6,),
+    *,
+    track: Track | None = None,
+    vehicle: Vehicle | None = None,
+    centre: float = 70.0,
+    contact=None,
+    x0: float = DEFAULT_X0,
+    duration: float | None = None,
+    dt: float = DEFAULT_DT,
+    modes: ModeCounts | None = None,
+    chunk_size: int | None = None,
+    memory_budget: float = 2.0e9,
+    progress: Callable[[str], None] | None = print,
+) -> SweepResult:
+    """Run every (speed, wavelength, amplitude) case (SI: m, m, m/s).
+
+    ``duration`` defaults to the longest any case needs (slowest speed, longest
+    wavelength: the last wheelset 20 m past the section, at least 1 s), so all
+    cases share one compiled program. ``chunk_size`` defaults to what fits
+    ``memory_budget`` (bytes) by the compiled footprint of one case, rounded
+    to a multiple of the device count.
+    """
+    amplitudes = _axis("amplitudes", amplitudes, lo=0.0, unit="m")
+    wavelengths = _axis("wavelengths", wavelengths, lo=0.0, lo_open=True, unit="m")
+    speeds = _axis("speeds", speeds, lo=0.0, lo_open=True, unit="m/s")
+    track = Track().centred_on(centre) if track is None else track
+    vehicle = Vehicle() if vehicle is None else vehicle
+    contact = ExactContact() if contact is None else contact
+    modes = ModeCounts.for_track(track) if modes is None else modes
+    hertz = Hertz.worn(float(vehicle.wheel_radius))
+    offsets = np.asarray(wheel_offsets(vehicle))
+    if duration is None:
+        section_end = centre + 0.5 * wavelengths.max()
+        duration = max(1.0, (section_end + CLEARANCE - (x0 + offsets[-1])) / speeds.min())
+    # every section on the track, every run on the track, dt stable: checked once, in
+    # plain mode, on the extreme cases (the vmapped cases are traced and skip it)
+    check_on_track(CosineSettlement(float(amplitudes.max()), float(wavelengths.max()), centre),
+                   track)
+    end = x0 + speeds.max() * duration
+    if end > track.x_end:
+        raise ValueError(f"duration: at {speeds.max() * 3.6:g} km/h the leading wheelset would "
+                         f"leave the track (x = {end:g} m > {track.x_end:g} m)")
+    check_time_step(track, vehicle, CosineSettlement(float(amplitudes.max()),
+                                                     float(wavelengths.min()), centre),
+                    jnp.asarray(speeds.max()), contact, None, hertz, jnp.asarray(x0),
+                    modes=modes, dt=float(dt), perfect=False)
+
+    static = dict(centre=float(centre), modes=modes, dt=float(dt), duration=float(duration),
+                  x0=float(x0))
+    grid = np.stack(np.meshgrid(amplitudes, wavelengths, speeds, indexing="ij"), -1)
+    cases = grid.transpose(2, 1, 0, 3).reshape(-1, 3)  # speed-major, then wavelength, amplitude
+    params = (track, vehicle, contact, hertz)
+    values, seconds = _run_batched(params, static, cases, chunk_size, memory_budget, progress)
+    shape = (speeds.size, wavelengths.size, amplitudes.size)
+    metrics = {name: values[:, i].reshape(shape) for i, name in enumerate(SWEEP_METRICS)}
+    return SweepResult(amplitudes, wavelengths, speeds, metrics, float(duration), seconds)
+
+
+def _axis(name, values, *, lo, lo_open=False, unit=""):
+    arr = np.atleast_1d(np.asarray(values, dtype=float))
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"{name} must be a non-empty 1-D sequence; got shape {arr.shape}")
+    check_range(name, arr, lo, lo_open=lo_open, unit=unit)
+    if np.any(np.diff(arr) <= 0):
+        raise ValueError(f"{name} must be strictly increasing; got {arr}")
+    return arr
+
+
+def _case(p, track, vehicle, contact, hertz, *, centre, modes, dt, duration, x0):
+    """One case's metrics (the order of ``SWEEP_METRICS``); p = (amplitude, wavelength, speed)."""
+    settlement = CosineSettlement(p[0], p[1], centre)
+    r = simulate(track, vehicle, settlement, speed=p[2], contact=contact, hertz=hertz,
+                 modes=modes, dt=dt, duration=duration, x0=x0)
+    st = solve_static(track, settlement, contact=contact)
+    inside = jnp.abs(st.x_base - centre) <= 0.5 * p[1]
+    free = (st.z_base - st.settlement <= 0) & inside
+    return jnp.stack([
+        jnp.max(r.wheel_force), jnp.min(r.wheel_force), unloading_rate(r),
+        jnp.max(jnp.abs(r.carbody_acc)),
+        jnp.maximum(jnp.max(r.rail_under_wheel), jnp.max(r.rail_field)),
+        jnp.max(r.max_subgrade_force), jnp.max(st.gap), track.grid_spacing * jnp.sum(free),
+    ])
+
+
+# module level, so repeated sweeps with the same layout reuse the compiled program; the
+# batch's sharding comes from its input array
+@functools.partial(jax.jit, static_argnames=("centre", "modes", "dt", "duration", "x0"))
+def _batch(P, track, vehicle, contact, hertz, **static):
+    return jax.vmap(lambda p: _case(p, track, vehicle, contact, hertz, **static))(P)
+
+
+def _bytes_per_case(track, modes, duration, dt):
+    """What one case holds at its peak, from the sizes of its largest arrays (bytes).
+
+    The static stage's dense systems (everything above the base, condensed with
+    all base columns at once), the modal static system and its Jacobian, the
+    per-step series and the space-time fields; twice that for temporaries.
+    """
+    geo = track.geometry
+    n_upper = geo.x_rail.size + geo.x_slab.size + 2 * geo.slab_centre.size
+    m = geo.x_base.size
+    n_track = modes.rail + geo.slab_centre.size * modes.slab + modes.base
+    steps = int(math.ceil(duration / dt))
+    floats = (n_upper * (n_upper + m) + 3 * m * m + 3 * n_track * n_track + 18 * steps
+              + (steps // 20 + 1) * (2 * geo.x_rail.size + m))
+    return 2 * 8 * floats
+
+
+def _run_batched(params, static, cases, chunk_size, memory_budget, progress):
+    devices = np.asarray(jax.devices())
+    mesh = Mesh(devices, ("batch",))
+    sharding = NamedSharding(mesh, PartitionSpec("batch"))
+    n_dev = devices.size
+    if chunk_size is None:
+        per_case = _bytes_per_case(params[0], static["modes"], static["duration"], static["dt"])
+        chunk_size = int(max(1, memory_budget // per_case))
+    check_range("chunk_size", chunk_size, 1)
+    chunk = int(min(chunk_size, len(cases)))
+    chunk = n_dev * math.ceil(chunk / n_dev)
+    out = []
+    t0 = time.perf_counter()
+    for start in range(0, len(cases), chunk):
+        block = cases[start:start + chunk]
+        padded = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), 0)])
+        if jax.process_count() > 1:  # each process supplies its own shards of the global batch
+            x = jax.make_array_from_callback(padded.shape, sharding, lambda i, a=padded: a[i])
+        else:
+            x = jax.device_put(padded, sharding)
+        y = _batch(x, *params, **static)
+        if jax.process_count() > 1:
+            from jax.experimental import multihost_utils
+
+            y = multihost_utils.process_allgather(y, tiled=True)
+        out.append(np.asarray(y)[:len(block)])
+        if progress is not None:
+            done = start + len(block)
+            rate = done / (time.perf_counter() - t0)
+            left = (len(cases) - done) / rate
+            progress(f"sweep: {done}/{len(cases)} cases, {rate:.2f} cases/s, "
+                     f"{left:.0f} s left")
+    return np.concatenate(out), time.perf_counter() - t0
+
+
+def settlement_limits(result: SweepResult, limits: dict | None = None):
+    """Largest acceptable amplitude (m) for each (speed, wavelength): shape (n_speed, n_wavelength).
+
+    Along the amplitude axis, the first grid point where any metric exceeds its
+    limit; the limit amplitude is interpolated linearly between it and the
+    point before (on the worst metric's ratio to its limit). Returns
+    ``(amplitude, status)``; status 0: interpolated, 1: every grid amplitude
+    passes (the value is the grid's largest, a lower bound), -1: the smallest
+    grid amplitude already fails (the value is it, an upper bound).
+    """
+    limits = DEFAULT_LIMITS if limits is None else limits
+    for name, value in limits.items():
+        if name not in result.metrics:
+            raise ValueError(f"limits: unknown metric {name!r}; known: {list(result.metrics)}")
+        check_range(f"limits[{name!r}]", value, 0.0, lo_open=True)
+    ratio = np.max(np.stack([result.metrics[n] / v for n, v in limits.items()]), axis=0)
+    a = result.amplitudes
+    amp = np.empty(ratio.shape[:2])
+    status = np.zeros(ratio.shape[:2], int)
+    for i in range(ratio.shape[0]):
+        for j in range(ratio.shape[1]):
+            r = ratio[i, j]
+            bad = np.nonzero(r > 1.0)[0]
+            if bad.size == 0:
+                amp[i, j], status[i, j] = a[-1], 1
+            elif bad[0] == 0:
+                amp[i, j], status[i, j] = a[0], -1
+            else:
+                k = bad[0]
+                amp[i, j] = a[k - 1] + (a[k] - a[k - 1]) * (1.0 - r[k - 1]) / (r[k] - r[k - 1])
+    return amp, status

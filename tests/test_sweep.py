@@ -1,0 +1,123 @@
+"""Sweeps: each row is the single run of that case; chunking and sharding change nothing."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxtrack as jt
+from jaxtrack.cli import parse_grid
+from jaxtrack.sweep import SWEEP_METRICS, SweepResult, settlement_limits, sweep
+
+SHORT = dict(x0=60.0, duration=0.06)  # the leading wheelset runs from 60 m to 65 m at 300 km/h
+AMPS, WAVES, SPEEDS = [0.006, 0.012], [8.0, 12.0], [300 / 3.6]
+
+
+@pytest.fixture(scope="module")
+def small():
+    return sweep(AMPS, WAVES, SPEEDS, progress=None, **SHORT)
+
+
+def test_rows_equal_single_runs(small):
+    """Tolerance 1e-7 relative: batched and single LAPACK solves round differently, and the
+    flexibility solve's round-off is ~1e-8 of the displacements (README)."""
+    track = jt.Track().centred_on(70.0)
+    for row in small.rows():
+        s = jt.CosineSettlement(row["amplitude"], row["wavelength"], 70.0)
+        r = jt.simulate(track, jt.Vehicle(), s, speed=row["speed"], **SHORT)
+        st = jt.solve_static(track, s)
+        x = np.asarray(st.x_base)
+        inside = np.abs(x - 70.0) <= 0.5 * row["wavelength"]
+        expected = {
+            "max_wheel_force": float(jnp.max(r.wheel_force)),
+            "min_wheel_force": float(jnp.min(r.wheel_force)),
+            "max_unloading_rate": 1.0 - float(jnp.min(r.wheel_force)) / float(r.static_wheel_load),
+            "max_carbody_acc": float(jnp.max(jnp.abs(r.carbody_acc))),
+            "max_rail_displacement": max(float(jnp.max(r.rail_under_wheel)), float(jnp.max(r.rail_field))),
+            "max_subgrade_force": float(jnp.max(r.max_subgrade_force)),
+            "static_max_gap": float(jnp.max(st.gap)),
+            "static_unsupported_length": 0.3125 * np.sum(np.asarray(st.contact)[inside] == 0),
+        }
+        for name in SWEEP_METRICS:
+            assert row[name] == pytest.approx(expected[name], rel=1e-7, abs=1e-12), name
+
+
+def test_chunked_equals_unchunked(small):
+    for chunk in (1, 3):  # 3 does not divide 4 cases: the last chunk is padded
+        other = sweep(AMPS, WAVES, SPEEDS, chunk_size=chunk, progress=None, **SHORT)
+        for name in SWEEP_METRICS:
+            np.testing.assert_allclose(other.metrics[name], small.metrics[name], rtol=1e-7)
+
+
+def test_sharded_over_four_host_devices_equals_one(small):
+    script = (
+        "import jax, json; jax.config.update('jax_enable_x64', True)\n"
+        "assert jax.device_count() == 4\n"
+        "from jaxtrack.sweep import sweep\n"
+        f"r = sweep({AMPS}, {WAVES}, {SPEEDS}, chunk_size=3, progress=None, x0=60.0, duration=0.06)\n"
+        "print(json.dumps({k: v.tolist() for k, v in r.metrics.items()}))\n"
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip().splitlines()[-1]
+    sharded = json.loads(out)
+    for name in SWEEP_METRICS:
+        np.testing.assert_allclose(np.asarray(sharded[name]), small.metrics[name], rtol=1e-7)
+
+
+def test_limits_interpolate_on_the_grid():
+    """Metrics linear in amplitude cross their limits at known amplitudes."""
+    a = np.array([0.005, 0.010, 0.015, 0.020])
+    s = np.array([10.0, 20.0])
+    acc = np.stack([1.3 * a / 0.0123, 1.3 * a / 0.030])[None]  # reaches 1.3 at 12.3 mm / never
+    rate = np.stack([0.6 * a / 0.017, 0.6 * a / 0.0042])[None]  # 17 mm / below the grid
+    res = SweepResult(a, s, np.array([83.3]), {"max_carbody_acc": acc, "max_unloading_rate": rate},
+                      1.0, 0.0)
+    amp, status = settlement_limits(res)
+    assert amp[0, 0] == pytest.approx(0.0123)
+    assert status[0, 0] == 0
+    assert status[0, 1] == -1 and amp[0, 1] == a[0]
+    amp, status = settlement_limits(res, {"max_carbody_acc": 1.3})
+    assert status[0, 1] == 1 and amp[0, 1] == a[-1]
+    with pytest.raises(ValueError, match="unknown metric 'peak'"):
+        settlement_limits(res, {"peak": 1.0})
+
+
+@pytest.mark.parametrize("spec", ["5:30", "5:30:0", "30:5:6", "a,b", "5:30:2.5", "1:1:1:1", "nan"])
+def test_bad_grid_spec(spec):
+    with pytest.raises(ValueError, match="--amplitude-mm must be"):
+        parse_grid(spec, "--amplitude-mm")
+
+
+def test_grid_spec():
+    np.testing.assert_allclose(parse_grid("5:30:6", "x"), [5, 10, 15, 20, 25, 30])
+    np.testing.assert_allclose(parse_grid("250,300,350", "x"), [250, 300, 350])
+
+
+def test_bad_sweep_input():
+    with pytest.raises(ValueError, match=r"amplitudes must lie in \[0, inf\) m"):
+        sweep([-0.01, 0.01], WAVES, progress=None, **SHORT)
+    with pytest.raises(ValueError, match="wavelengths must be strictly increasing"):
+        sweep(AMPS, [12.0, 8.0], progress=None, **SHORT)
+    with pytest.raises(ValueError, match="settlement section .* must lie on the track"):
+        sweep(AMPS, [8.0, 200.0], progress=None, **SHORT)
+
+
+def test_repeated_batches_do_not_hang():
+    """Regression: without jaxtrack's XLA flag (see jaxtrack/_xla.py) the second execution
+    of a batch-4 sweep hung on CPU in 4 of 4 tries. Fresh process, no XLA_FLAGS preset."""
+    script = (
+        "import jax; jax.config.update('jax_enable_x64', True)\n"
+        "import jaxtrack as jt\n"
+        "for _ in range(3):\n"
+        "    jt.sweep([0.005, 0.01, 0.015, 0.02], [10.0], duration=0.05, chunk_size=4, progress=None)\n"
+        "print('done')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    assert out.stdout.strip().endswith("done")
