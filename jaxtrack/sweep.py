@@ -163,11 +163,18 @@ def _case(p, track, vehicle, contact, hertz, *, centre, modes, dt, duration, x0)
     ])
 
 
-# module level, so repeated sweeps with the same layout reuse the compiled program; the
-# batch's sharding comes from its input array
-@functools.partial(jax.jit, static_argnames=("centre", "modes", "dt", "duration", "x0"))
-def _batch(P, track, vehicle, contact, hertz, **static):
-    return jax.vmap(lambda p: _case(p, track, vehicle, contact, hertz, **static))(P)
+# Module level, so repeated sweeps with the same layout reuse the compiled program.
+# shard_map gives each device its own slice of the batch to vmap over, with no
+# communication: sharding a plain vmap instead makes every while-loop predicate of
+# the batched static solves an all-reduce across devices, and that hung on forced
+# CPU devices.
+@functools.partial(jax.jit, static_argnames=("mesh", "centre", "modes", "dt", "duration", "x0"))
+def _batch(P, track, vehicle, contact, hertz, *, mesh, **static):
+    def local(P):
+        return jax.vmap(lambda p: _case(p, track, vehicle, contact, hertz, **static))(P)
+
+    spec = PartitionSpec("batch")
+    return jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)(P)
 
 
 def _bytes_per_case(track, modes, duration, dt):
@@ -198,6 +205,11 @@ def _run_batched(params, static, cases, chunk_size, memory_budget, progress):
     check_range("chunk_size", chunk_size, 1)
     chunk = int(min(chunk_size, len(cases)))
     chunk = n_dev * math.ceil(chunk / n_dev)
+    if n_dev > 1 and devices.flat[0].platform == "cpu":
+        # Several CPU devices (forced host devices, for testing the sharding): with
+        # more than one case per device the runtime hung (2 devices x 2 cases, no
+        # CPU use), while one case per device and any batch on one device run.
+        chunk = n_dev
     out = []
     t0 = time.perf_counter()
     for start in range(0, len(cases), chunk):
@@ -207,7 +219,7 @@ def _run_batched(params, static, cases, chunk_size, memory_budget, progress):
             x = jax.make_array_from_callback(padded.shape, sharding, lambda i, a=padded: a[i])
         else:
             x = jax.device_put(padded, sharding)
-        y = _batch(x, *params, **static)
+        y = _batch(x, *params, mesh=mesh, **static)
         if jax.process_count() > 1:
             from jax.experimental import multihost_utils
 
