@@ -7,6 +7,8 @@ settled region, used to check that it lies on the track.
 
 from __future__ import annotations
 
+import functools
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -64,7 +66,9 @@ class SettlementSum:
     @property
     def section(self):
         ends = [p.section for p in self.parts]
-        return (min(e[0] for e in ends), max(e[1] for e in ends))
+        # jnp, not min/max: under jit the ends are tracers
+        return (functools.reduce(jnp.minimum, (e[0] for e in ends)),
+                functools.reduce(jnp.maximum, (e[1] for e in ends)))
 
     @property
     def centre(self):
