@@ -3,8 +3,11 @@
 from ._xla import avoid_cpu_scheduler_deadlock
 from .contact import ExactContact, SmoothContact
 from .dynamics import DynamicResult, check_time_step, simulate
+from .inverse import Experiment, FitResult, fit, synthesize
 from .irregularity import Irregularity, sample_irregularity
 from .modal import ModeCounts
+from .profiles import CosineProfile, FreeProfile
+from .record import Record, read_record, write_record
 from .settlement import (
     CosineSettlement,
     FreeFormSettlement,
@@ -21,7 +24,16 @@ from .wheelrail import Hertz
 avoid_cpu_scheduler_deadlock()
 
 __all__ = [
+    "CosineProfile",
     "CosineSettlement",
+    "Experiment",
+    "FitResult",
+    "FreeProfile",
+    "Record",
+    "fit",
+    "read_record",
+    "synthesize",
+    "write_record",
     "DynamicResult",
     "Hertz",
     "Irregularity",

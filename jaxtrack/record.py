@@ -1,0 +1,169 @@
+"""Measured car-body acceleration records: the CSV format, its checks, speed and start position.
+
+A record is what an accelerometer on the car body gives as the train passes a
+suspected settlement: ``time_s`` and ``carbody_acc_m_s2`` (vertical, positive
+downward, the dynamic part only), optionally ``position_m`` (the leading
+wheelset's position along the track). Every check raises ``ValueError`` naming
+the column, the row and what is allowed; nothing is dropped or clipped.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import pathlib
+
+import numpy as np
+
+__all__ = ["Record", "read_record", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
+           "MAX_POSITION_DEVIATION"]
+
+REQUIRED_COLUMNS = ("time_s", "carbody_acc_m_s2")
+OPTIONAL_COLUMNS = ("position_m",)
+# A fit needs the passage itself sampled, not a handful of points: 20 samples is
+# well under any real record (a 500 Hz accelerometer gives 20 samples in 40 ms).
+MIN_SAMPLES = 20
+# jaxtrack runs at constant speed; positions that stray further than this (m) from
+# the best constant-speed line are refused rather than silently straightened.
+MAX_POSITION_DEVIATION = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class Record:
+    """A checked record: times (s), accelerations (m/s^2), optional positions (m)."""
+
+    time: np.ndarray
+    acc: np.ndarray
+    position: np.ndarray | None = None
+    source: str = "record"  # for error messages: the file name
+
+    def __post_init__(self):
+        _check_series(self.time, self.acc, self.position, self.source)
+
+    @property
+    def n(self) -> int:
+        return int(self.time.size)
+
+    @property
+    def elapsed(self) -> np.ndarray:
+        """Times relative to the first sample (s): the model starts there."""
+        return self.time - self.time[0]
+
+    def is_uniform(self, rtol: float = 1e-6) -> bool:
+        steps = np.diff(self.time)
+        return bool(np.all(np.abs(steps - steps.mean()) <= rtol * steps.mean()))
+
+    def kinematics(self, speed=None, x0=None):
+        """(speed m/s, x0 m): the leading wheelset's speed and position at the first sample.
+
+        With positions in the record, both come from a least-squares line
+        through them (the model runs at constant speed), and given values must
+        agree with it; without, ``speed`` and ``x0`` must be given.
+        """
+        if self.position is None:
+            if speed is None:
+                raise ValueError(f"{self.source} has no position_m column, so the speed must be "
+                                 "given (--speed-kmh)")
+            if x0 is None:
+                raise ValueError(f"{self.source} has no position_m column, so x0 (the leading "
+                                 "wheelset's position at the first sample) must be given (--x0-m)")
+            return float(speed), float(x0)
+        t = self.elapsed
+        slope, intercept = np.polyfit(t, self.position, 1)
+        dev = np.abs(self.position - (intercept + slope * t))
+        if dev.max() > MAX_POSITION_DEVIATION:
+            row = int(np.argmax(dev))
+            raise ValueError(
+                f"{self.source}: position_m departs from a constant speed by {dev.max():.3g} m "
+                f"(row {row + 2}); jaxtrack models a constant speed and allows at most "
+                f"{MAX_POSITION_DEVIATION:g} m")
+        if slope <= 0.0:
+            raise ValueError(f"{self.source}: position_m must increase with time (the train "
+                             f"runs in +x); its fitted speed is {slope:g} m/s")
+        for name, given, fitted, unit, tol in (("speed", speed, slope, "m/s", 0.01 * slope),
+                                               ("x0", x0, intercept, "m", MAX_POSITION_DEVIATION)):
+            if given is not None and abs(float(given) - fitted) > tol:
+                raise ValueError(f"{name} = {float(given):g} {unit} disagrees with the record's "
+                                 f"position_m column, which gives {fitted:.6g} {unit}")
+        return float(slope), float(intercept)
+
+
+def _check_series(time, acc, position, source):
+    time, acc = np.asarray(time), np.asarray(acc)
+    for name, arr in (("time_s", time), ("carbody_acc_m_s2", acc), ("position_m", position)):
+        if arr is None:
+            continue
+        arr = np.asarray(arr)
+        if arr.ndim != 1 or arr.shape != time.shape:
+            raise ValueError(f"{source}: {name} must be a 1-D series as long as time_s "
+                             f"({time.shape}); got shape {arr.shape}")
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise ValueError(f"{source}: {name} must be finite; row {row + 2} holds {arr[row]!r} "
+                             f"({int(bad.sum())} non-finite value(s) in all)")
+    if time.size < MIN_SAMPLES:
+        raise ValueError(f"{source}: too few samples: {time.size}; a record needs at least "
+                         f"{MIN_SAMPLES}")
+    steps = np.diff(time)
+    if np.any(steps <= 0.0):
+        row = int(np.argmax(steps <= 0.0)) + 1
+        raise ValueError(f"{source}: time_s must be strictly increasing; row {row + 2} "
+                         f"({time[row]!r} s) does not follow row {row + 1} ({time[row - 1]!r} s)")
+
+
+def read_record(path) -> Record:
+    """Read and check a record CSV (header row, then one sample per row)."""
+    path = pathlib.Path(path)
+    source = path.name
+    if not path.is_file():
+        raise ValueError(f"record file {str(path)!r} does not exist")
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise ValueError(f"{source} is empty; it needs a header with the columns "
+                         f"{', '.join(REQUIRED_COLUMNS)}")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing:
+        raise ValueError(f"{source} is missing the column(s) {', '.join(missing)}; its header is "
+                         f"{', '.join(header) or '(empty)'}, and it needs "
+                         f"{', '.join(REQUIRED_COLUMNS)} (optionally {OPTIONAL_COLUMNS[0]})")
+    dup = sorted({h for h in header if header.count(h) > 1 and h in REQUIRED_COLUMNS
+                  + OPTIONAL_COLUMNS})
+    if dup:
+        raise ValueError(f"{source}: the column(s) {', '.join(dup)} appear more than once")
+    wanted = [c for c in REQUIRED_COLUMNS + OPTIONAL_COLUMNS if c in header]
+    cols = {c: [] for c in wanted}
+    for i, row in enumerate(rows[1:], start=2):
+        if not any(cell.strip() for cell in row):
+            raise ValueError(f"{source}: row {i} is empty")
+        if len(row) != len(header):
+            raise ValueError(f"{source}: row {i} has {len(row)} cells; the header has "
+                             f"{len(header)}")
+        for c in wanted:
+            cell = row[header.index(c)].strip()
+            try:
+                value = float(cell)
+            except ValueError:
+                raise ValueError(f"{source}: row {i}, column {c}: {cell!r} is not a number"
+                                 ) from None
+            if not math.isfinite(value):
+                raise ValueError(f"{source}: row {i}, column {c} must be finite; got {cell!r}")
+            cols[c].append(value)
+    return Record(time=np.asarray(cols["time_s"]), acc=np.asarray(cols["carbody_acc_m_s2"]),
+                  position=np.asarray(cols["position_m"]) if "position_m" in cols else None,
+                  source=source)
+
+
+def write_record(path, record: Record) -> None:
+    """Write ``record`` in the format ``read_record`` reads (full float64 precision)."""
+    columns = {"time_s": record.time, "carbody_acc_m_s2": record.acc}
+    if record.position is not None:
+        columns["position_m"] = record.position
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(columns)
+        for row in zip(*columns.values()):
+            w.writerow([repr(float(v)) for v in row])

@@ -1,0 +1,319 @@
+"""The inverse solver: twin experiments, the covariance, the parametrisations, bad input.
+
+Twin experiments use the project's own model at a reduced size (a 70 m track,
+the "coarse" resolution) so that each fit takes seconds; the records are made
+with the exact contact law and fitted with the smooth one, as a real fit is.
+"""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxtrack as jt
+from jaxtrack.cli import RESOLUTIONS, write_fit
+from jaxtrack.inverse import Experiment, _bandpass, fit, gauss_newton_covariance, synthesize
+from jaxtrack.modal import ModeCounts
+from jaxtrack.profiles import CosineProfile, FreeProfile
+from jaxtrack.record import MIN_SAMPLES, Record, read_record, write_record
+
+TRACK = jt.Track(n_slabs=14)  # x from 2.5 to 72.5 m
+DT, RAIL_WL, BASE_WL = RESOLUTIONS["coarse"]
+MODES = ModeCounts.for_track(TRACK, rail_wavelength=RAIL_WL, base_wavelength=BASE_WL)
+SPEED, X0 = 300.0 / 3.6, 25.0
+MODEL = dict(track=TRACK, modes=MODES, dt=DT)
+
+
+def _synth(settlement, seed, **kw):
+    return synthesize(settlement, speed=SPEED, key=jax.random.PRNGKey(seed), x0=X0, noise=0.05,
+                      **MODEL, **kw)
+
+
+def _experiment(record, **kw):
+    return Experiment.from_record(record, **MODEL, **kw)
+
+
+# --- twin experiments -----------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_free_form_fit_recovers_two_bumps(tmp_path):
+    truth = jt.SettlementSum((jt.CosineSettlement(0.008, 8.0, 34.0),
+                              jt.CosineSettlement(0.005, 10.0, 44.0)))
+    exp = _experiment(_synth(truth, seed=1))
+    profile = FreeProfile(window=exp.coverage)
+    # from a level profile: nothing about the bumps is given
+    result = fit(exp, profile, start=np.zeros(profile.n_params), progress=None)
+    x = np.linspace(*profile.window, 1001)
+    err = np.asarray(result.settlement(x)) - np.asarray(truth(x))
+    peak = float(np.max(truth(x)))
+    assert np.sqrt(np.mean(err**2)) <= 0.15 * peak
+    assert result.converged
+    # the data term ends near the noise floor: 5 % noise is 0.0025 of the signal power
+    assert result.data_loss < 2 * 0.05**2
+    # the output writer of `jaxtrack fit --profile free`
+    summary = write_fit(tmp_path, result, exp, profile="free", resolution="coarse")
+    rows = np.genfromtxt(tmp_path / "profile.csv", delimiter=",", names=True)
+    assert rows.dtype.names == ("x_m", "settlement_mm", "std_mm")
+    np.testing.assert_allclose(rows["settlement_mm"], 1e3 * result.params, rtol=1e-5, atol=1e-6)
+    assert np.all(rows["std_mm"] > 0)
+    assert json.loads((tmp_path / "fit.json").read_text()) == json.loads(json.dumps(summary))
+    assert abs(summary["centre_m"] - 34.0) <= 1.5  # the deeper bump
+    assert (tmp_path / "fit_profile.png").stat().st_size > 0
+
+
+def test_loss_gradient_matches_central_differences():
+    """Through band-pass, sensor offset, interpolation, reparametrisation and the whole run."""
+    t = np.arange(151) / 500.0  # 0.3 s; any record will do for a derivative check
+    rec = Record(time=t, acc=0.2 * np.sin(2 * np.pi * 4.0 * t), position=X0 + SPEED * t)
+    exp = _experiment(rec, band=(0.0, 40.0), sensor_offset=8.75)
+    profile = CosineProfile(window=(30.0, 50.0))
+    theta = profile.to_unconstrained([0.008, 11.0, 39.0])
+
+    def loss(th):
+        r = exp.residual(profile.settlement(profile.to_physical(th)))
+        return jnp.mean(r**2) / exp.reference_power
+
+    g = jax.grad(loss)(theta)
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = 1e-5
+        fd = (loss(theta + e) - loss(theta - e)) / 2e-5
+        assert abs(float(g[i]) - float(fd)) <= 1e-4 * abs(float(fd)) + 1e-9
+
+
+# --- Gauss-Newton covariance: closed forms ---------------------------------------------------
+
+class _Linear:
+    """A stand-in experiment whose residual is linear in p: y = X p + noise."""
+
+    def __init__(self, X, y):
+        self.X, self.y = X, y
+        self.reference_power = float(np.mean(y**2))
+
+    def residual(self, p):
+        return self.X @ p - self.y
+
+
+class _Identity:
+    def __init__(self, n, penalty=None):
+        self.n_params, self._penalty = n, penalty
+
+    def settlement(self, p):
+        return p
+
+    def penalty(self, p):
+        return 0.0 * jnp.sum(p) if self._penalty is None else self._penalty(p)
+
+
+def test_covariance_is_the_least_squares_closed_form():
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 1.0, 50)
+    X = np.stack([np.ones_like(t), t], axis=1)
+    y = 1.0 + 2.0 * t + 0.1 * rng.standard_normal(t.size)
+    p_hat = np.linalg.lstsq(X, y, rcond=None)[0]
+    r = X @ p_hat - y
+    s2 = r @ r / (t.size - 2)
+    expected = s2 * np.linalg.inv(X.T @ X)
+    got = gauss_newton_covariance(_Linear(jnp.asarray(X), jnp.asarray(y)), _Identity(2), p_hat)
+    np.testing.assert_allclose(got, expected, rtol=1e-10)
+
+
+def test_covariance_with_penalty_is_the_ridge_posterior():
+    rng = np.random.default_rng(1)
+    X = rng.standard_normal((40, 3))
+    y = X @ np.array([1.0, -2.0, 0.5]) + 0.2 * rng.standard_normal(40)
+    lam = 0.3
+    exp = _Linear(jnp.asarray(X), jnp.asarray(y))
+    profile = _Identity(3, penalty=lambda p: lam * jnp.sum(p**2))
+    # objective mean(r^2)/P + lam |p|^2 <=> least squares with ridge n P lam
+    ridge = X.shape[0] * exp.reference_power * lam
+    p_hat = np.linalg.solve(X.T @ X + ridge * np.eye(3), X.T @ y)
+    r = X @ p_hat - y
+    s2 = r @ r / (40 - 3)
+    expected = s2 * np.linalg.inv(X.T @ X + ridge * np.eye(3))
+    np.testing.assert_allclose(gauss_newton_covariance(exp, profile, p_hat), expected, rtol=1e-10)
+
+
+def test_covariance_marks_undetermined_parameters_infinite():
+    X = np.stack([np.ones(30), np.zeros(30)], axis=1)  # the second parameter does nothing
+    y = np.linspace(0.0, 1.0, 30)
+    cov = gauss_newton_covariance(_Linear(jnp.asarray(X), jnp.asarray(y)), _Identity(2),
+                                  np.array([0.5, 0.0]))
+    assert np.isfinite(cov[0, 0]) and np.isinf(cov[1, 1])
+
+
+# --- parametrisations ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("count", [1, 3])
+def test_cosine_profile_bounds_and_inverse(count):
+    profile = CosineProfile(window=(30.0, 90.0), count=count, wavelength_range=(3.0, 40.0))
+    rng = np.random.default_rng(count)
+    for theta in 8.0 * rng.standard_normal((200, profile.n_params)):
+        p = np.asarray(profile.to_physical(jnp.asarray(theta))).reshape(count, 3)
+        assert np.all(p[:, 0] >= 0.0)
+        assert np.all((p[:, 1] >= 3.0) & (p[:, 1] <= 40.0))
+        assert np.all(p[:, 2] - 0.5 * p[:, 1] >= 30.0 - 1e-9)
+        assert np.all(p[:, 2] + 0.5 * p[:, 1] <= 90.0 + 1e-9)
+    for p in profile.grid():
+        back = profile.to_physical(profile.to_unconstrained(p))
+        np.testing.assert_allclose(back, p, rtol=1e-10)
+    with pytest.raises(ValueError, match="start wavelength"):
+        profile.to_unconstrained(np.tile([0.01, 50.0, 60.0], count))
+
+
+def test_cosine_profile_needs_a_window_longer_than_the_shortest_wavelength():
+    with pytest.raises(ValueError, match="must be longer than the shortest wavelength"):
+        CosineProfile(window=(40.0, 42.0))
+
+
+def test_free_profile_penalty_is_the_curvature_integral():
+    """alpha * int Z''^2 dx for a sampled cosine bump: (A/2)^2 (2 pi/s)^4 s/2 in closed form."""
+    A, s, c = 0.01, 10.0, 50.0
+    exact = 7.0 * (A / 2) ** 2 * (2 * np.pi / s) ** 4 * s / 2
+    errors = []
+    for h in (0.04, 0.02, 0.01):
+        profile = FreeProfile(window=(40.0, 60.0), spacing=h, smoothness=7.0)
+        z = np.asarray(jt.CosineSettlement(A, s, c)(profile.nodes))
+        errors.append(abs(float(profile.penalty(jnp.asarray(z))) / exact - 1.0))
+    # first order in h (Z'' jumps at the section ends), and small
+    assert errors[2] < 0.6 * errors[1] < 0.36 * errors[0]
+    assert errors[2] < 2e-3
+
+
+def test_free_profile_settlement_interpolates_its_nodes():
+    profile = FreeProfile(window=(40.0, 60.0), spacing=2.0)
+    v = np.arange(1.0, profile.n_params + 1) * 1e-3
+    s = profile.settlement(jnp.asarray(v))
+    np.testing.assert_allclose(s(profile.nodes), v, rtol=1e-12)
+    assert float(s(40.0)) == 0.0 and float(s(60.0)) == 0.0
+    back = profile.to_physical(profile.to_unconstrained(v))
+    np.testing.assert_allclose(back, v, rtol=1e-12)
+
+
+def test_bandpass_keeps_the_band_only():
+    rate, n = 500.0, 1000
+    t = np.arange(n) / rate
+    slow, fast = np.sin(2 * np.pi * 2.0 * t), np.sin(2 * np.pi * 50.0 * t)
+    out = np.asarray(_bandpass(jnp.asarray(slow + fast), rate, (0.0, 10.0)))
+    np.testing.assert_allclose(out, slow, atol=1e-10)
+
+
+# --- records -------------------------------------------------------------------------------
+
+def _record(n=100, rate=500.0):
+    t = np.arange(n) / rate
+    return Record(time=t, acc=0.1 * np.sin(2 * np.pi * 3 * t), position=X0 + SPEED * t)
+
+
+def test_record_csv_round_trip(tmp_path):
+    rec = _record()
+    write_record(tmp_path / "r.csv", rec)
+    back = read_record(tmp_path / "r.csv")
+    for name in ("time", "acc", "position"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(rec, name))
+
+
+def test_kinematics_from_positions():
+    speed, x0 = _record().kinematics()
+    assert speed == pytest.approx(SPEED, rel=1e-12) and x0 == pytest.approx(X0, rel=1e-12)
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    return path
+
+
+def _rows(n, fmt=lambda i: f"{i * 0.002},{0.01 * i}"):
+    return "".join(fmt(i) + "\n" for i in range(n))
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("time_s,acc\n" + _rows(30), r"missing the column\(s\) carbody_acc_m_s2"),
+        ("carbody_acc_m_s2\n" + "0.1\n" * 30, r"missing the column\(s\) time_s"),
+        ("", "is empty"),
+        ("time_s,carbody_acc_m_s2\n" + _rows(5) + "0.01,abc\n" + _rows(30),
+         r"row 7, column carbody_acc_m_s2: 'abc' is not a number"),
+        ("time_s,carbody_acc_m_s2\n" + _rows(5) + "0.01,nan\n" + _rows(30),
+         "row 7, column carbody_acc_m_s2 must be finite"),
+        ("time_s,carbody_acc_m_s2\n" + _rows(5) + "inf,0.0\n" + _rows(30),
+         "row 7, column time_s must be finite"),
+        ("time_s,carbody_acc_m_s2\n" + _rows(30, lambda i: f"{0.002 * (i % 20)},0.1"),
+         "time_s must be strictly increasing; row 22"),
+        ("time_s,carbody_acc_m_s2\n" + _rows(MIN_SAMPLES - 1), "too few samples"),
+        ("time_s,carbody_acc_m_s2\n" + _rows(5) + "0.01\n" + _rows(30), "row 7 has 1 cells"),
+        ("time_s,carbody_acc_m_s2\n" + _rows(5) + "\n" + _rows(30), "row 7 is empty"),
+    ],
+)
+def test_bad_csv_gives_a_clear_error(tmp_path, text, match):
+    with pytest.raises(ValueError, match=match):
+        read_record(_write(tmp_path, text))
+
+
+def test_nan_in_arrays_is_refused():
+    t = np.arange(40) / 500.0
+    acc = np.zeros(40)
+    acc[3] = np.nan
+    with pytest.raises(ValueError, match="carbody_acc_m_s2 must be finite; row 5"):
+        Record(time=t, acc=acc)
+
+
+def test_positions_that_are_not_constant_speed_are_refused():
+    t = np.arange(200) / 500.0
+    pos = X0 + SPEED * t + 2.0 * t**2 * 10
+    with pytest.raises(ValueError, match="departs from a constant speed"):
+        Record(time=t, acc=np.zeros(200), position=pos).kinematics()
+
+
+def test_a_speed_that_disagrees_with_the_positions_is_refused():
+    with pytest.raises(ValueError, match="speed = 50 m/s disagrees"):
+        _record().kinematics(speed=50.0)
+
+
+def test_a_record_without_positions_needs_a_speed():
+    rec = Record(time=np.arange(40) / 500.0, acc=np.ones(40))
+    with pytest.raises(ValueError, match="speed must be given"):
+        rec.kinematics()
+
+
+def test_a_record_that_does_not_cover_a_section_is_refused():
+    short = _record(n=100)  # 0.2 s: 16.5 m, less than the 22.5 m from lead to rear wheelset
+    exp = _experiment(short)
+    with pytest.raises(ValueError, match="does not cover a settlement section"):
+        fit(exp, CosineProfile(window=(30.0, 40.0)), progress=None)
+
+
+def test_a_window_outside_the_record_is_refused():
+    exp = _experiment(_record(n=280))  # 0.558 s: every wheelset crosses [25, 51.5] m
+    with pytest.raises(ValueError, match=r"does not cover the section \[45, 60\] m"):
+        fit(exp, CosineProfile(window=(45.0, 60.0)), progress=None)
+
+
+def test_a_record_longer_than_the_track_is_refused():
+    with pytest.raises(ValueError, match="the record is too long for the track"):
+        _experiment(_record(n=600))  # 1.2 s at 83 m/s from 25 m: past 72.5 m
+
+
+def test_band_pass_needs_uniform_sampling_and_a_band_below_nyquist():
+    t = np.sort(np.random.default_rng(0).uniform(0.0, 0.5, 200))
+    uneven = Record(time=t, acc=np.sin(t), position=X0 + SPEED * t)
+    with pytest.raises(ValueError, match="needs a uniformly sampled record"):
+        _experiment(uneven, band=(0.5, 20.0))
+    with pytest.raises(ValueError, match=r"band\[1\] must lie in"):
+        _experiment(_record(n=200), band=(0.5, 400.0))
+
+
+def test_cli_fit_reports_bad_input(tmp_path, capsys):
+    from jaxtrack.cli import main
+
+    path = _write(tmp_path, "time_s,acc\n" + _rows(30))
+    assert main(["fit", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "missing the column(s) carbody_acc_m_s2" in capsys.readouterr().err
+    good = tmp_path / "good.csv"
+    write_record(good, _record())
+    assert main(["fit", str(good), "--profile", "cosines:0", "--out", str(tmp_path / "o")]) == 2
+    assert "--profile must be cosine, cosines:K" in capsys.readouterr().err
