@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import pathlib
 import sys
 
@@ -218,6 +219,216 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+# model resolution presets: (time step s, shortest rail and base modal wavelengths m)
+RESOLUTIONS = {
+    "paper": (1.0e-4, 1.25, 2.5),
+    # twice the step and half the modes: car-body acceleration within ~2 % of
+    # "paper" (measured on a 10 mm / 10 m settlement), about 10x faster
+    "coarse": (2.0e-4, 2.5, 5.0),
+}
+
+
+def _add_model_args(p):
+    p.add_argument("--resolution", choices=tuple(RESOLUTIONS), default="paper",
+                   help="model resolution: paper (dt 1e-4 s, rail modes to 1.25 m) or coarse "
+                        "(dt 2e-4 s, rail modes to 2.5 m; ~2%% off in car-body acceleration, "
+                        "~10x faster)")
+    p.add_argument("--track-slabs", type=int, default=30,
+                   help="track length in slabs of 5 m, from x = 2.5 m (default 30: 150 m)")
+    p.add_argument("--sensor-offset-m", type=float, default=0.0,
+                   help="accelerometer position ahead of the car-body centre (m; default 0, "
+                        "the centre; +8.75 is above the front bogie)")
+
+
+def _model(args):
+    from . import ModeCounts, Track
+
+    dt, rail_wl, base_wl = RESOLUTIONS[args.resolution]
+    track = Track(n_slabs=args.track_slabs)
+    modes = ModeCounts.for_track(track, rail_wavelength=rail_wl, base_wavelength=base_wl)
+    return track, modes, dt
+
+
+def _floats(spec, option):
+    try:
+        values = [float(v) for v in str(spec).split(",")]
+    except ValueError:
+        raise ValueError(f"{option} must be a number or a comma list of numbers; got {spec!r}"
+                         ) from None
+    return values
+
+
+def _cmd_synth(args) -> int:
+    import jax
+
+    from . import CosineSettlement, SettlementSum, sample_irregularity
+    from .contact import contact_law
+    from .inverse import synthesize
+    from .record import write_record
+
+    amps = _floats(args.amplitude_mm, "--amplitude-mm")
+    waves = _floats(args.wavelength_m, "--wavelength-m")
+    centres = _floats(args.centre_m, "--centre-m")
+    if not len(amps) == len(waves) == len(centres):
+        raise ValueError("--amplitude-mm, --wavelength-m and --centre-m must list the same "
+                         f"number of cosines; got {len(amps)}, {len(waves)} and {len(centres)}")
+    parts = tuple(CosineSettlement(1e-3 * a, w, c) for a, w, c in zip(amps, waves, centres))
+    settlement = parts[0] if len(parts) == 1 else SettlementSum(parts)
+    track, modes, dt = _model(args)
+    key_irr, key_noise = jax.random.split(jax.random.PRNGKey(args.seed))
+    irregularity = None
+    if args.irregularity == "chinese-hsr":
+        irregularity = sample_irregularity(key_irr, track.x_start, track.x_end)
+    record = synthesize(settlement, speed=args.speed_kmh / 3.6, key=key_noise, x0=args.x0_m,
+                        duration=args.duration_s, rate=args.rate_hz, noise=args.noise,
+                        irregularity=irregularity, track=track, modes=modes, dt=dt,
+                        contact=contact_law(args.contact, args.smooth_width_mm * 1e-3),
+                        sensor_offset=args.sensor_offset_m, with_position=not args.no_position)
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_record(out, record)
+    print(f"synthetic record: {len(parts)} cosine(s), {args.speed_kmh:g} km/h, noise "
+          f"{args.noise:g} x RMS, irregularity {args.irregularity}, {record.n} samples at "
+          f"{args.rate_hz:g} Hz over {record.elapsed[-1]:.3f} s; peak |acc| "
+          f"{np.abs(record.acc).max():.4g} m/s^2")
+    print(f"wrote {out}")
+    return 0
+
+
+def _parse_profile(spec):
+    if spec in ("cosine", "free"):
+        return spec, 1
+    if spec.startswith("cosines:"):
+        try:
+            k = int(spec.split(":", 1)[1])
+        except ValueError:
+            k = 0
+        if k >= 1:
+            return "cosine", k
+    raise ValueError(f"--profile must be cosine, cosines:K (K >= 1 whole) or free; got {spec!r}")
+
+
+def _range(spec, option):
+    values = parse_grid(spec.replace(":", ",") if spec.count(":") == 1 else spec, option)
+    if values.size != 2 or values[1] <= values[0]:
+        raise ValueError(f"{option} must be LO:HI with HI > LO; got {spec!r}")
+    return float(values[0]), float(values[1])
+
+
+def _cmd_fit(args) -> int:
+    from .contact import SmoothContact
+    from .inverse import Experiment, fit
+    from .profiles import CosineProfile, FreeProfile
+    from .record import read_record
+
+    kind, count = _parse_profile(args.profile)
+    record = read_record(args.record)
+    track, modes, dt = _model(args)
+    speed = None if args.speed_kmh is None else args.speed_kmh / 3.6
+    if record.position is None and speed is None:
+        speed = 300.0 / 3.6
+    x0 = args.x0_m if args.x0_m is not None or record.position is not None else 32.5
+    band = None if args.band_hz is None else _range(args.band_hz, "--band-hz")
+    check_width = args.smooth_width_mm
+    if not check_width > 0:
+        raise ValueError(f"--smooth-width-mm must lie in (0, inf) mm; got {check_width:g}")
+    exp = Experiment.from_record(record, speed=speed, x0=x0, track=track, modes=modes, dt=dt,
+                                 contact=SmoothContact(1e-3 * args.smooth_width_mm),
+                                 sensor_offset=args.sensor_offset_m, band=band)
+    window = exp.coverage if args.window_m is None else _range(args.window_m, "--window-m")
+    if kind == "free":
+        profile = FreeProfile(window, spacing=args.node_spacing_m, smoothness=args.smoothness_m)
+    else:
+        profile = CosineProfile(window, count=count,
+                                wavelength_range=_range(args.wavelength_range_m,
+                                                        "--wavelength-range-m"))
+    print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s, "
+          f"{3.6 * exp.speed:.4g} km/h, x0 = {exp.x0:.4g} m; fitting {args.profile} over "
+          f"[{window[0]:.4g}, {window[1]:.4g}] m ({profile.n_params} parameters)")
+    start = None
+    if args.start is not None:
+        start = np.asarray(_floats(args.start, "--start"))
+        if kind == "cosine":  # given as mm, m, m per cosine
+            start = (start.reshape(-1, 3) * np.array([1e-3, 1.0, 1.0])).ravel() \
+                if start.size % 3 == 0 else start
+        else:
+            start = 1e-3 * start
+    result = fit(exp, profile, start=start, max_iter=args.max_iter, adam_steps=args.adam_steps)
+
+    summary = write_fit(args.out, result, exp, profile=args.profile,
+                        resolution=args.resolution)
+    for key in ("amplitude_mm", "wavelength_m", "centre_m"):
+        vals, stds = np.atleast_1d(summary[key]), np.atleast_1d(summary[key + "_std"])
+        shown = ", ".join(f"{v:.6g}" + ("" if s is None else f" ± {s:.2g}")
+                          for v, s in zip(vals, stds))
+        print(f"  {key:14s} {shown}  (± 1 std, noise only)")
+    extra = " profile.csv," if kind == "free" else ""
+    print(f"wrote {args.out}/fit.json,{extra} fit_acceleration.png, fit_profile.png")
+    return 0
+
+
+def write_fit(out, result, exp, *, profile, resolution):
+    """fit.json (mm and m at this edge), profile.csv for a free profile, and the two PNGs."""
+    import csv
+
+    from .plotting import plot_fit_acceleration, plot_fit_profile
+
+    kind, count = _parse_profile(profile)
+    window = result.profile.window
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {}
+    if kind == "free":
+        summary.update(_free_summary(result))
+        with open(out / "profile.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["x_m", "settlement_mm", "std_mm"])
+            for x, z, sd in zip(result.profile.nodes, result.params, result.std):
+                w.writerow([f"{x:.6g}", f"{1e3 * z:.6g}", f"{1e3 * sd:.6g}"])
+    else:
+        p, sd = result.params.reshape(count, 3), result.std.reshape(count, 3)
+        scale = np.array([1e3, 1.0, 1.0])
+        for j, key in enumerate(("amplitude_mm", "wavelength_m", "centre_m")):
+            vals = [_json_float(scale[j] * v) for v in p[:, j]]
+            stds = [_json_float(scale[j] * v) for v in sd[:, j]]
+            summary[key] = vals[0] if count == 1 else vals
+            summary[key + "_std"] = stds[0] if count == 1 else stds
+    summary.update(
+        loss=result.loss, data_loss=result.data_loss, residual_rms_m_s2=result.residual_rms,
+        iterations=result.iterations, converged=bool(result.converged), stop_reason=result.reason,
+        profile=profile, window_m=[float(window[0]), float(window[1])],
+        speed_kmh=3.6 * exp.speed, x0_m=exp.x0, sensor_offset_m=exp.sensor_offset,
+        band_hz=None if exp.band is None else list(exp.band), resolution=resolution,
+        multi_starts=int(result.grid.shape[0]), seconds=result.seconds,
+    )
+    (out / "fit.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot_fit_acceleration(result, exp, out / "fit_acceleration.png")
+    plot_fit_profile(result, out / "fit_profile.png")
+    return summary
+
+
+def _json_float(v):
+    """None for what JSON cannot hold (an undetermined parameter's infinite std)."""
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _free_summary(result):
+    """Cosine-like read-outs of a free-form profile: peak, where, and how long the dip."""
+    z, sd, x = result.params, result.std, result.profile.nodes
+    k = int(np.argmax(z))
+    above = z > 0.05 * z[k]
+    i, j = k, k
+    while i > 0 and above[i - 1]:
+        i -= 1
+    while j < len(z) - 1 and above[j + 1]:
+        j += 1
+    h = result.profile.h
+    return {"amplitude_mm": 1e3 * float(z[k]), "amplitude_mm_std": _json_float(1e3 * sd[k]),
+            "wavelength_m": float(x[j] - x[i] + 2 * h), "wavelength_m_std": None,
+            "centre_m": float(x[k]), "centre_m_std": None}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="jaxtrack", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -245,6 +456,61 @@ def main(argv=None) -> int:
                    help="limit on wheel unloading rate (default 0.6)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_sweep)
+    p = sub.add_parser("synth", help="a synthetic car-body acceleration record (twin experiments)")
+    p.add_argument("--amplitude-mm", default="10", help="settlement amplitude (mm); a comma "
+                   "list gives a sum of cosines")
+    p.add_argument("--wavelength-m", default="10", help="settlement wavelength (m), or a list")
+    p.add_argument("--centre-m", default="70", help="centre of the section (m), or a list")
+    p.add_argument("--contact", choices=("exact", "smooth"), default="exact",
+                   help="subgrade contact law of the model that makes the record (default exact)")
+    p.add_argument("--smooth-width-mm", type=float, default=1e-3,
+                   help="width of the smooth contact law (mm)")
+    p.add_argument("--speed-kmh", type=float, default=300.0, help="train speed (km/h)")
+    p.add_argument("--x0-m", type=float, default=32.5,
+                   help="leading wheelset position at the first sample (m)")
+    p.add_argument("--duration-s", type=float, default=None,
+                   help="record length (s; default: until the rear wheelset is 20 m past)")
+    p.add_argument("--rate-hz", type=float, default=500.0, help="sampling rate (Hz)")
+    p.add_argument("--noise", type=float, default=0.0,
+                   help="Gaussian noise, standard deviation as a fraction of the clean "
+                        "signal's RMS (0.05 = 5 %%)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed of noise and irregularity")
+    p.add_argument("--irregularity", choices=("none", "chinese-hsr"), default="none",
+                   help="random vertical irregularity in the record (default none)")
+    p.add_argument("--no-position", action="store_true",
+                   help="leave out the position_m column")
+    _add_model_args(p)
+    p.add_argument("--out", required=True, help="output CSV")
+    p.set_defaults(func=_cmd_synth)
+    p = sub.add_parser("fit", help="fit a settlement profile to a measured acceleration record")
+    p.add_argument("record", help="CSV with time_s, carbody_acc_m_s2 [, position_m]")
+    p.add_argument("--profile", default="cosine", help="cosine, cosines:K or free")
+    p.add_argument("--speed-kmh", type=float, default=None,
+                   help="train speed (km/h; default 300, or from position_m when present)")
+    p.add_argument("--x0-m", type=float, default=None,
+                   help="leading wheelset position at the first sample (m; default 32.5, or "
+                        "from position_m)")
+    p.add_argument("--window-m", default=None,
+                   help="LO:HI (m), the stretch to fit; default: all of it that every wheelset "
+                        "crosses during the record")
+    p.add_argument("--wavelength-range-m", default="3:40",
+                   help="LO:HI (m), allowed cosine wavelengths (default 3:40)")
+    p.add_argument("--node-spacing-m", type=float, default=1.0,
+                   help="free profile: node spacing (m)")
+    p.add_argument("--smoothness-m", type=float, default=100.0,
+                   help="free profile: curvature penalty weight (m; default 100)")
+    p.add_argument("--band-hz", default=None,
+                   help="LO:HI (Hz): band-pass measured and model before comparing")
+    p.add_argument("--smooth-width-mm", type=float, default=1e-3,
+                   help="width of the smooth contact law used in the fit (mm)")
+    p.add_argument("--start", default=None,
+                   help="start here instead of the multi-start grid: A_mm,S_m,C_m per cosine "
+                        "(cosine profiles) or one value per node in mm (free)")
+    p.add_argument("--max-iter", type=int, default=100, help="L-BFGS iterations at most")
+    p.add_argument("--adam-steps", type=int, default=15, help="Adam warm-up steps")
+    _add_model_args(p)
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_cmd_fit)
     args = parser.parse_args(argv)
     _enable_x64()
     try:

@@ -10,7 +10,7 @@ import numpy as np  # noqa: E402
 
 from .static import StaticResult, rail_deflection_at  # noqa: E402
 
-__all__ = ["plot_static_deflections", "plot_static_forces"]
+__all__ = ["plot_static_deflections", "plot_static_forces", "plot_fit_acceleration", "plot_fit_profile"]
 
 
 def _unsupported_spans(x, contact):
@@ -192,6 +192,60 @@ def plot_limit_curves(result, amplitude, status, limits, path):
     ax.set_ylabel("amplitude limit (mm)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_fit_acceleration(fit, exp, path):
+    """Measured vs fitted car-body acceleration, and the residual, against time."""
+    t = np.asarray(exp.record.elapsed)
+    fig, (ax, axr) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True,
+                                  gridspec_kw={"height_ratios": (3, 1)})
+    ax.plot(t, fit.measured, lw=0.7, color="0.55", label="measured")
+    ax.plot(t, fit.predicted, lw=1.2, color="C3", label="fitted model")
+    ax.set_ylabel("car-body acceleration (m/s²)\n(positive downward)")
+    band = "" if exp.band is None else f", band-passed {exp.band[0]:g}–{exp.band[1]:g} Hz"
+    ax.set_title(f"{exp.record.source}: {3.6 * exp.speed:.4g} km/h, leading wheelset at "
+                 f"{exp.x0:.4g} m at t = 0{band}")
+    ax.legend(loc="upper right")
+    axr.plot(t, fit.predicted - fit.measured, lw=0.7, color="k")
+    axr.axhline(0.0, color="0.7", lw=0.5)
+    axr.set_ylabel("residual (m/s²)")
+    axr.set_xlabel("time since the first sample (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_fit_profile(fit, path, truth=None):
+    """The fitted settlement (mm) with its ±2 standard-deviation band."""
+    lo, hi = (float(v) for v in fit.profile.window)
+    x = np.linspace(lo, hi, 801)
+    z = 1e3 * np.asarray(fit.settlement(x))
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    band = dict(color="C0", alpha=0.25, lw=0, label="±2 std (noise only)")
+    if hasattr(fit.profile, "nodes"):
+        nodes, sd = fit.profile.nodes, 1e3 * fit.std
+        ok = np.isfinite(sd)
+        v = 1e3 * fit.params
+        ax.fill_between(nodes[ok], (v - 2 * sd)[ok], (v + 2 * sd)[ok], **band)
+    elif np.all(np.isfinite(fit.cov)):
+        # parameters drawn from the Gaussian the covariance describes, profile percentiles
+        rng = np.random.default_rng(0)
+        draws = rng.multivariate_normal(fit.params, fit.cov, size=200)
+        zs = np.stack([1e3 * np.asarray(fit.profile.settlement(q)(x)) for q in draws])
+        ax.fill_between(x, *np.percentile(zs, [2.3, 97.7], axis=0), **band)
+    ax.plot(x, z, color="C0", lw=1.5, label="fitted")
+    start = 1e3 * np.asarray(fit.profile.settlement(fit.start)(x))
+    ax.plot(x, start, color="0.6", lw=0.8, ls=":", label="start")
+    if truth is not None:
+        ax.plot(x, 1e3 * np.asarray(truth(x)), color="k", lw=1.0, ls="--", label="truth")
+    ax.invert_yaxis()  # z positive downward, as the settlement is
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("subgrade settlement (mm, down)")
+    ax.set_title(f"fitted settlement: {fit.profile.describe(fit.params)}", fontsize=9)
+    ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -87,3 +87,31 @@ def test_sweep_command(tmp_path, capsys):
 def test_sweep_command_bad_grid(tmp_path, capsys):
     assert main(["sweep", "--wavelength-m", "5:40", "--out", str(tmp_path)]) == 2
     assert "--wavelength-m must be START:STOP:COUNT" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsys):
+    """The twin experiment through the CLI: 5 % noise, the start 30 % off in A and s, 0.3 s in c."""
+    model = ["--resolution", "coarse", "--track-slabs", "14"]
+    record = tmp_path / "measured.csv"
+    assert main(["synth", "--amplitude-mm", "10", "--wavelength-m", "10", "--centre-m", "40",
+                 "--noise", "0.05", "--seed", "3", "--x0-m", "25", *model,
+                 "--out", str(record)]) == 0
+    out = tmp_path / "fit"
+    assert main(["fit", str(record), "--start", "7,13,43", *model, "--out", str(out)]) == 0
+    summary = json.loads((out / "fit.json").read_text())
+    for key in ("amplitude_mm", "wavelength_m", "centre_m", "amplitude_mm_std",
+                "wavelength_m_std", "centre_m_std", "loss", "iterations", "converged"):
+        assert key in summary
+    assert summary["converged"] is True
+    assert summary["amplitude_mm"] == pytest.approx(10.0, rel=0.05)
+    assert summary["wavelength_m"] == pytest.approx(10.0, rel=0.05)
+    assert abs(summary["centre_m"] - 40.0) <= 0.05 * 10.0  # 5 % of the wavelength
+    assert all(summary[k + "_std"] > 0 for k in ("amplitude_mm", "wavelength_m", "centre_m"))
+    # positions came from the record: its speed and start, not the defaults
+    assert summary["speed_kmh"] == pytest.approx(300.0, rel=1e-9)
+    assert summary["x0_m"] == pytest.approx(25.0, abs=1e-9)
+    assert (out / "fit_acceleration.png").stat().st_size > 10_000
+    assert (out / "fit_profile.png").stat().st_size > 10_000
+    printed = capsys.readouterr().out
+    assert "lbfgs" in printed and "converged" in printed
