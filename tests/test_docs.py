@@ -20,3 +20,13 @@ def test_readme_starts_with_the_two_commands():
     test_cmd = blocks[1].split("```")[0].strip()
     ci = (pathlib.Path(__file__).parents[1] / ".ci" / "run").read_text()
     assert test_cmd in ci.splitlines()
+
+
+def test_inverse_defaults_are_documented():
+    from jaxtrack import inverse, profiles, record
+
+    for mod, name in ((profiles, "DEFAULT_WAVELENGTH_RANGE"), (profiles, "DEFAULT_NODE_SPACING"),
+                      (profiles, "DEFAULT_SMOOTHNESS"), (inverse, "DEFAULT_RATE"),
+                      (record, "MIN_SAMPLES"), (record, "MAX_POSITION_DEVIATION")):
+        assert hasattr(mod, name)
+        assert f"{mod.__name__.split('.')[-1]}.{name}" in README, name

@@ -1,0 +1,118 @@
+"""Inverse-solver cost: the multi-start batch against a loop of single evaluations, and
+whole fits in units of one forward run, measured in one run.
+
+    python benchmarks/bench_inverse.py [--resolution coarse|paper]
+
+Twin experiments as in tests/test_inverse.py: a 70 m track (coarse) or the paper's
+track (paper), 5 % noise. Loss evaluations are counted inside the compiled code
+(a host callback in the loss), so line-search trials are included.
+"""
+
+import argparse
+import resource
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxtrack as jt
+from jaxtrack import inverse
+from jaxtrack.cli import RESOLUTIONS
+from jaxtrack.inverse import Experiment, fit, synthesize
+from jaxtrack.profiles import CosineProfile, FreeProfile
+
+
+def _timed(f, *a):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(f(*a))
+    return out, time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--resolution", choices=tuple(RESOLUTIONS), default="coarse")
+    args = ap.parse_args()
+    jax.config.update("jax_enable_x64", True)
+    dt, rail_wl, base_wl = RESOLUTIONS[args.resolution]
+    if args.resolution == "coarse":
+        track, x0, c = jt.Track(n_slabs=14), 25.0, 40.0
+    else:
+        track, x0, c = jt.Track(), 32.5, 70.0
+    modes = jt.ModeCounts.for_track(track, rail_wavelength=rail_wl, base_wavelength=base_wl)
+    model = dict(track=track, modes=modes, dt=dt)
+    speed = 300.0 / 3.6
+    truth = jt.CosineSettlement(0.010, 10.0, c)
+    rec = synthesize(truth, speed=speed, key=jax.random.PRNGKey(0), x0=x0, noise=0.05, **model)
+    exp = Experiment.from_record(rec, **model)
+    profile = CosineProfile(window=exp.coverage)
+    print(f"{args.resolution}: {rec.n} samples, {rec.elapsed[-1]:.3f} s of travel, {modes}")
+
+    # one forward evaluation of the loss, and the multi-start batch against a loop
+    loss_p = inverse._loss_fn(exp, profile)
+    single = jax.jit(loss_p)
+    P = jnp.asarray(profile.grid())
+    _, t_compile1 = _timed(single, P[0])
+    _, t_one = _timed(single, P[1])
+    t0 = time.perf_counter()
+    for p in P[:16]:
+        single(p).block_until_ready()
+    t_loop = (time.perf_counter() - t0) / 16
+    batch = jax.jit(jax.vmap(loss_p))
+    _, t_compile_b = _timed(batch, P)
+    _, t_batch = _timed(batch, P)
+    theta = profile.to_unconstrained(P[1])
+    vg = jax.jit(jax.value_and_grad(lambda th: loss_p(profile.to_physical(th))))
+    _, t_compile_vg = _timed(vg, theta)
+    _, t_vg = _timed(vg, theta)
+    print(f"loss, one forward run: {t_one:.3f} s (compile {t_compile1:.1f} s); value and "
+          f"gradient {t_vg:.3f} s = {t_vg / t_one:.1f} forward runs (compile {t_compile_vg:.1f} s)")
+    print(f"multi-start, {P.shape[0]} starts: loop of single calls {t_loop:.3f} s/start, one vmap "
+          f"batch {t_batch / P.shape[0]:.3f} s/start: ratio {t_batch / P.shape[0] / t_loop:.2f} "
+          f"(batch compile {t_compile_b:.1f} s)")
+
+    # whole fits, with loss evaluations counted as they run
+    count = [0]
+    original = inverse._loss_fn
+
+    def counting(exp_, profile_):
+        f = original(exp_, profile_)
+
+        def g(p):
+            jax.debug.callback(lambda: count.__setitem__(0, count[0] + 1))
+            return f(p)
+
+        return g
+
+    inverse._loss_fn = counting
+    try:
+        for name, kw in (("cosine, start 30 % off", dict(start=[0.007, 13.0, c + 3.0])),
+                         ("cosine, multi-start", {})):
+            count[0] = 0
+            r = fit(exp, profile, progress=None, **kw)
+            evals = count[0] - (0 if "start" in kw else 1)  # the vmap batch calls back once
+            print(f"{name}: {r.seconds:.1f} s, {r.iterations} iterations, {evals} loss+gradient "
+                  f"evaluations ({evals / max(r.iterations, 1):.2f} per iteration) = "
+                  f"{evals * t_vg:.1f} s of gradients; {profile.describe(r.params)}")
+        truth2 = jt.SettlementSum((jt.CosineSettlement(0.008, 8.0, c - 6.0),
+                                   jt.CosineSettlement(0.005, 10.0, c + 4.0)))
+        exp2 = Experiment.from_record(
+            synthesize(truth2, speed=speed, key=jax.random.PRNGKey(1), x0=x0, noise=0.05,
+                       **model), **model)
+        free = FreeProfile(window=exp2.coverage)
+        count[0] = 0
+        r = fit(exp2, free, progress=None)
+        x = np.linspace(*free.window, 1001)
+        rms = np.sqrt(np.mean((np.asarray(r.settlement(x)) - np.asarray(truth2(x))) ** 2))
+        evals = count[0] - 1
+        print(f"free form, {free.n_params} nodes: {r.seconds:.1f} s, {r.iterations} iterations, "
+              f"{evals} evaluations ({evals / r.iterations:.2f} per iteration), converged "
+              f"{r.converged}; RMS error {100 * rms / 0.008:.1f} % of the peak, deepest node "
+              f"{1e3 * r.params.max():.2f} mm (truth 8)")
+    finally:
+        inverse._loss_fn = original
+    print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
