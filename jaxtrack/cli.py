@@ -325,9 +325,19 @@ def _cmd_fit(args) -> int:
     record = read_record(args.record)
     track, modes, dt = _model(args)
     speed = None if args.speed_kmh is None else args.speed_kmh / 3.6
-    if record.position is None and speed is None:
-        speed = 300.0 / 3.6
-    x0 = args.x0_m if args.x0_m is not None or record.position is not None else 32.5
+    x0 = args.x0_m
+    if record.position is None:
+        assumed = []
+        if speed is None:
+            speed = 300.0 / 3.6
+            assumed.append("300 km/h (--speed-kmh)")
+        if x0 is None:
+            x0 = 32.5
+            assumed.append("x0 = 32.5 m (--x0-m)")
+        if assumed:
+            # the fitted wavelength and centre scale with these: say so
+            print(f"note: {record.source} has no position_m column; assuming "
+                  f"{' and '.join(assumed)}")
     band = None if args.band_hz is None else _range(args.band_hz, "--band-hz")
     check_width = args.smooth_width_mm
     if not check_width > 0:
@@ -336,6 +346,9 @@ def _cmd_fit(args) -> int:
                                  contact=SmoothContact(1e-3 * args.smooth_width_mm),
                                  sensor_offset=args.sensor_offset_m, band=band)
     window = exp.coverage if args.window_m is None else _range(args.window_m, "--window-m")
+    shortest = 2.0 * args.node_spacing_m if kind == "free" else \
+        _range(args.wavelength_range_m, "--wavelength-range-m")[0]
+    exp.check_window(window, shortest)  # before the profile: its own checks say less
     if kind == "free":
         profile = FreeProfile(window, spacing=args.node_spacing_m, smoothness=args.smoothness_m)
     else:
@@ -515,7 +528,7 @@ def main(argv=None) -> int:
     _enable_x64()
     try:
         return args.func(args)
-    except ValueError as err:
+    except (ValueError, FloatingPointError) as err:
         print(f"jaxtrack: error: {err}", file=sys.stderr)
         return 2
 

@@ -72,8 +72,6 @@ class Experiment:
                     irregularity=None):
         track = Track() if track is None else track
         vehicle = Vehicle() if vehicle is None else vehicle
-        if record.position is None and x0 is None:
-            x0 = DEFAULT_X0
         speed, x0 = record.kinematics(speed, x0)
         check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
         check_range("sensor_offset", sensor_offset, -0.5 * float(vehicle.bogie_distance) - 5.0,
@@ -140,13 +138,33 @@ class Experiment:
             raise ValueError(f"the record does not cover the section [{w0:g}, {w1:g}] m: every "
                              f"wheelset crosses only [{lo:.4g}, {hi:.4g}] m during it")
 
-    def _model(self, settlement, contact=None):
-        r = simulate(self.track, self.vehicle, settlement, speed=self.speed,
-                     contact=self.contact if contact is None else contact,
+    def _model(self, settlement):
+        r = simulate(self.track, self.vehicle, settlement, speed=self.speed, contact=self.contact,
                      irregularity=self.irregularity, modes=self.modes, dt=self.dt,
                      duration=self.duration, x0=self.x0)
         acc = r.carbody_acc + self.sensor_offset * r.carbody_pitch_acc
         return jnp.interp(jnp.asarray(self.record.elapsed), r.t, acc)
+
+    @property
+    def residual_dof(self) -> int:
+        """Independent values in a residual: n, or the rank of the band-pass projection.
+
+        The band-pass keeps a subspace of the record (two real dimensions per kept
+        frequency, one at the Nyquist frequency, none at 0 Hz since the mean is
+        removed); a residual variance estimated over all n samples would be too
+        small by that rank over n.
+        """
+        n = self.record.n
+        if self.band is None:
+            return n
+        rate = (n - 1) / float(self.record.elapsed[-1])
+        f = np.fft.rfftfreq(n, 1.0 / rate)
+        keep = (f >= self.band[0]) & (f <= self.band[1])
+        weight = np.full(f.size, 2)
+        weight[0] = 0
+        if n % 2 == 0:
+            weight[-1] = 1
+        return int(np.sum(weight[keep]))
 
     def _filter(self, y):
         if self.band is None:
@@ -192,7 +210,7 @@ class FitResult:
     start: np.ndarray  # the chosen start (physical)
     grid: np.ndarray  # (n, n_params) multi-start points
     grid_loss: np.ndarray  # (n,)
-    history: tuple  # ((iteration, phase, loss, grad norm), ...)
+    history: tuple  # ((iteration, phase, loss, max |grad|), ...) at the point each step left
     predicted: np.ndarray  # (n_samples,) m/s^2
     measured: np.ndarray
     seconds: float
@@ -275,9 +293,9 @@ def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=15, adam_
         if not in_adam and gmax <= gtol:  # the point just evaluated is the optimum: keep it
             converged, reason = True, f"gradient <= gtol ({gtol:g})"
             break
-        theta, state = new_theta, new_state
         it += 1
         _log(history, say, it, "adam" if in_adam else "lbfgs", value, g, profile, theta)
+        theta, state = new_theta, new_state
         if in_adam:
             continue
         still = still + 1 if last is not None and abs(last - value) <= ftol * abs(value) else 0
@@ -363,20 +381,28 @@ def gauss_newton_covariance(exp: Experiment, profile, p, *, return_residual=Fals
     """Covariance (SI) of the fitted physical parameters.
 
     With J the Jacobian of the residual (m/s^2) with respect to p, s^2 the
-    residual variance on n - n_p degrees of freedom and H the Hessian of the
+    residual variance on dof - n_p degrees of freedom (dof = n, or the band-pass
+    rank: ``Experiment.residual_dof``) and H the Hessian of the
     penalty: cov = s^2 (J^T J + n P H / 2)^-1, P = mean(a_meas^2). For a plain
     least-squares fit (no penalty) this is the textbook s^2 (J^T J)^-1; the
     penalty term is its Gaussian-prior counterpart. Directions the data do not
-    determine come out with infinite variance rather than a pseudo-inverse's 0.
+    determine come out with infinite variance (NaN covariances) rather than a
+    pseudo-inverse's 0.
     """
     r, J, A = _normal_matrix(exp, profile, p)
     n, k = J.shape
-    s2 = float(r @ r) / max(n - k, 1)
+    dof = getattr(exp, "residual_dof", n)
+    if dof <= k:
+        raise ValueError(f"the residual has {dof} independent values, not more than the {k} "
+                         "parameters: widen the band (band) or fit fewer parameters")
+    s2 = float(r @ r) / (dof - k)
     w, V = np.linalg.eigh(0.5 * (A + A.T))
     good = w > 1e-12 * max(w.max(), 0.0)
     cov = (V[:, good] / w[good]) @ V[:, good].T
     undetermined = np.any(np.abs(V[:, ~good]) > 1e-8, axis=1)
-    cov[np.diag_indices(k)] = np.where(undetermined, np.inf, np.diag(cov))
+    cov[undetermined, :] = np.nan  # no correlation either
+    cov[:, undetermined] = np.nan
+    cov[undetermined, undetermined] = np.inf
     return (s2 * cov, r) if return_residual else s2 * cov
 
 
@@ -403,6 +429,14 @@ def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rat
         longest = (track.x_end - x0) / speed - (FIELD_EVERY + 1) * dt
         duration = min(duration, longest)
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
+    section = getattr(settlement, "section", None)
+    if section is not None:
+        rear_end = x0 + speed * float(duration) - rear
+        if float(section[0]) < x0 or float(section[1]) > rear_end:
+            raise ValueError(
+                f"the record would not cover the section [{float(section[0]):g}, "
+                f"{float(section[1]):g}] m: every wheelset crosses only [{x0:g}, "
+                f"{rear_end:.4g}] m (x0, duration and the track end limit it)")
     n = int(math.floor(duration * rate + 1e-9)) + 1
     t = np.arange(n) / rate
     draft = Record(time=t, acc=np.zeros(n), position=x0 + speed * t, source="synthetic record")

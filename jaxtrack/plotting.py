@@ -234,7 +234,11 @@ def plot_fit_profile(fit, path, truth=None):
         # parameters drawn from the Gaussian the covariance describes, profile percentiles
         rng = np.random.default_rng(0)
         draws = rng.multivariate_normal(fit.params, fit.cov, size=200)
-        zs = np.stack([1e3 * np.asarray(fit.profile.settlement(q)(x)) for q in draws])
+        # under vmap the profile's input checks see tracers and stand aside: a draw with
+        # a negative amplitude is a point of the linearised uncertainty, not an input error
+        import jax
+
+        zs = 1e3 * np.asarray(jax.vmap(lambda q: fit.profile.settlement(q)(x))(draws))
         ax.fill_between(x, *np.percentile(zs, [2.3, 97.7], axis=0), **band)
     ax.plot(x, z, color="C0", lw=1.5, label="fitted")
     start = 1e3 * np.asarray(fit.profile.settlement(fit.start)(x))

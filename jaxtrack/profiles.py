@@ -36,12 +36,13 @@ DEFAULT_WAVELENGTH_RANGE = (3.0, 40.0)  # m
 AMPLITUDE_SCALE = 0.010  # m
 # Starts at exactly 0 m would be softplus(-inf); the smallest start is this (m).
 _FLOOR = 1e-6
-# Node spacing of the free-form profile: a quarter of a slab, finer than the
+# Node spacing of the free-form profile: a fifth of a slab period, finer than the
 # car body can resolve at any speed of interest (it filters above ~20 Hz).
 DEFAULT_NODE_SPACING = 1.0  # m
 # Weight (m) of the curvature penalty alpha * int Z''(x)^2 dx. On the two-bump twin
 # experiment (README, "Inverse solver") 30, 100 and 300 m gave profile errors of
-# 5.7, 6.4 and 7.1 % of the peak; 30 m needed over 200 L-BFGS iterations, 100 m about 60.
+# 5.7, 6.4 and 7.1 % of the peak (at a loss tolerance of 1e-9); 30 m needed over 200
+# L-BFGS iterations, 100 m about 100 (about 70 at the default tolerance).
 DEFAULT_SMOOTHNESS = 100.0  # m
 
 

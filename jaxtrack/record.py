@@ -119,8 +119,15 @@ def read_record(path) -> Record:
     source = path.name
     if not path.is_file():
         raise ValueError(f"record file {str(path)!r} does not exist")
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
+    try:
+        # utf-8-sig: spreadsheet exports often start with a byte-order mark
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{source} is not a UTF-8 text CSV ({err.reason} at byte "
+                         f"{err.start})") from None
+    while rows and not any(cell.strip() for cell in rows[-1]):
+        rows.pop()  # blank lines at the end of the file hold no samples
     if not rows:
         raise ValueError(f"{source} is empty; it needs a header with the columns "
                          f"{', '.join(REQUIRED_COLUMNS)}")

@@ -14,7 +14,14 @@ import pytest
 
 import jaxtrack as jt
 from jaxtrack.cli import RESOLUTIONS, write_fit
-from jaxtrack.inverse import Experiment, _bandpass, fit, gauss_newton_covariance, synthesize
+from jaxtrack.inverse import (
+    Experiment,
+    FitResult,
+    _bandpass,
+    fit,
+    gauss_newton_covariance,
+    synthesize,
+)
 from jaxtrack.modal import ModeCounts
 from jaxtrack.profiles import CosineProfile, FreeProfile
 from jaxtrack.record import MIN_SAMPLES, Record, read_record, write_record
@@ -142,6 +149,7 @@ def test_covariance_marks_undetermined_parameters_infinite():
     cov = gauss_newton_covariance(_Linear(jnp.asarray(X), jnp.asarray(y)), _Identity(2),
                                   np.array([0.5, 0.0]))
     assert np.isfinite(cov[0, 0]) and np.isinf(cov[1, 1])
+    assert np.isnan(cov[0, 1]) and np.isnan(cov[1, 0])
 
 
 # --- parametrisations ---------------------------------------------------------------------
@@ -317,3 +325,58 @@ def test_cli_fit_reports_bad_input(tmp_path, capsys):
     write_record(good, _record())
     assert main(["fit", str(good), "--profile", "cosines:0", "--out", str(tmp_path / "o")]) == 2
     assert "--profile must be cosine, cosines:K" in capsys.readouterr().err
+
+
+def test_band_pass_residual_dof_is_the_rank_of_the_filter():
+    rec = _record(n=120)
+    exp = _experiment(rec, band=(2.0, 40.0))
+    rate = (rec.n - 1) / rec.elapsed[-1]
+    F = np.stack([np.asarray(_bandpass(jnp.asarray(e), rate, exp.band)) for e in np.eye(rec.n)])
+    assert exp.residual_dof == np.linalg.matrix_rank(F, tol=1e-9)
+    assert _experiment(rec).residual_dof == rec.n
+
+
+def test_csv_with_byte_order_mark_and_trailing_blank_lines_reads(tmp_path):
+    path = tmp_path / "excel.csv"
+    path.write_bytes(("\ufefftime_s,carbody_acc_m_s2\r\n" + _rows(30).replace("\n", "\r\n")
+                      + "\r\n\r\n").encode("utf-8"))
+    rec = read_record(path)
+    assert rec.n == 30 and rec.position is None
+
+
+def test_a_binary_file_is_refused(tmp_path):
+    path = tmp_path / "bin.csv"
+    path.write_bytes(b"time_s,carbody_acc_m_s2\n\xff\xfe\x00\x81")
+    with pytest.raises(ValueError, match="is not a UTF-8 text CSV"):
+        read_record(path)
+
+
+def test_synthesize_refuses_a_record_that_would_not_cover_the_section():
+    # the track ends at 72.5 m: from x0 = 25 m the rear wheelset gets no further than ~52 m
+    with pytest.raises(ValueError, match=r"would not cover the section \[55, 65\] m"):
+        synthesize(jt.CosineSettlement(0.01, 10.0, 60.0), speed=SPEED, x0=X0, **MODEL)
+
+
+def test_cli_refuses_a_record_too_short_for_any_section(tmp_path, capsys):
+    from jaxtrack.cli import main
+
+    path = tmp_path / "short.csv"
+    write_record(path, _record(n=100))  # 0.2 s
+    assert main(["fit", str(path), "--track-slabs", "14", "--out", str(tmp_path / "o")]) == 2
+    assert "does not cover a settlement section" in capsys.readouterr().err
+
+
+def test_profile_plot_survives_draws_past_the_bounds(tmp_path):
+    """An amplitude within 1 std of 0: some draws are negative, which the plot must accept."""
+    from jaxtrack.plotting import plot_fit_profile
+
+    profile = CosineProfile(window=(30.0, 50.0))
+    p = np.array([0.001, 10.0, 40.0])
+    z = np.zeros(10)
+    result = FitResult(profile=profile, params=p, std=np.array([0.002, 1.0, 1.0]),
+                       cov=np.diag([0.002, 1.0, 1.0]) ** 2, loss=0.1, data_loss=0.1,
+                       residual_rms=0.01, iterations=1, converged=True, reason="test", start=p,
+                       grid=p[None], grid_loss=np.zeros(1), history=(), predicted=z,
+                       measured=z, seconds=0.0)
+    plot_fit_profile(result, tmp_path / "p.png")
+    assert (tmp_path / "p.png").stat().st_size > 0
