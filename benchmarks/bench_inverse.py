@@ -99,6 +99,12 @@ def main():
         exp2 = Experiment.from_record(
             synthesize(truth2, speed=speed, key=jax.random.PRNGKey(1), x0=x0, noise=0.05,
                        **model), **model)
+        two = CosineProfile(window=exp2.coverage, count=2)
+        count[0] = 0
+        r = fit(exp2, two, progress=None)
+        print(f"two cosines on the two-bump record: {r.seconds:.1f} s, {r.iterations} iterations, "
+              f"{count[0] - 1} evaluations, converged {r.converged}; {two.describe(r.params)} "
+              f"(truth 8 mm / 8 m at {c - 6:g} m, 5 mm / 10 m at {c + 4:g} m)")
         free = FreeProfile(window=exp2.coverage)
         count[0] = 0
         r = fit(exp2, free, progress=None)
