@@ -110,6 +110,17 @@ def simulate(
     check_range("field_every", field_every, 1)
     n_steps = _n_steps(track, vehicle, settlement, speed, dt, duration, x0)
     n_blocks = -(-n_steps // field_every)
+    v, x_lead = _concrete(speed), _concrete(x0)
+    if v is not None and x_lead is not None:
+        # the run is padded to whole blocks; the padded steps must stay on the track too
+        end = float(x_lead) + float(v) * dt * n_blocks * field_every
+        if end > track.x_end:
+            longest = ((track.x_end - float(x_lead)) / float(v) // (dt * field_every)) \
+                * dt * field_every
+            raise ValueError(
+                f"duration: the run is padded to whole blocks of field_every = {field_every} "
+                f"steps, and its last block would take the leading wheelset to x = {end:g} m > "
+                f"{track.x_end:g} m; duration must be <= {longest:.6g} s")
     args = (track, vehicle, settlement, jnp.asarray(speed), contact, irregularity, hertz,
             jnp.asarray(x0))
     static_args = dict(modes=modes, perfect=bool(perfect_contact))

@@ -83,6 +83,10 @@ def test_time_step_past_stability_limit_is_refused():
 def test_bad_dynamic_input():
     with pytest.raises(ValueError, match=r"duration: the leading wheelset would leave the track"):
         jt.simulate(TRACK, VEHICLE, SETTLED, duration=2.0)
+    # 1.481 s at 81 m/s ends at 152.46 m, but padded to whole 20-step blocks (1.482 s) at
+    # 152.54 m, past the track end (152.5 m): the padded steps would run off the modes
+    with pytest.raises(ValueError, match=r"padded to whole blocks .* duration must be <= 1.48 s"):
+        jt.simulate(TRACK, VEHICLE, SETTLED, speed=81.0, duration=1.481)
     with pytest.raises(ValueError, match=r"speed must lie in \(0, inf\) m/s"):
         jt.simulate(TRACK, VEHICLE, SETTLED, speed=-1.0)
     with pytest.raises(ValueError, match=r"x0 must put every wheelset on the track"):
