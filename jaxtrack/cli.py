@@ -346,26 +346,23 @@ def _cmd_fit(args) -> int:
                                  contact=SmoothContact(1e-3 * args.smooth_width_mm),
                                  sensor_offset=args.sensor_offset_m, band=band)
     window = exp.coverage if args.window_m is None else _range(args.window_m, "--window-m")
-    shortest = 2.0 * args.node_spacing_m if kind == "free" else \
-        _range(args.wavelength_range_m, "--wavelength-range-m")[0]
+    waves = _range(args.wavelength_range_m, "--wavelength-range-m")
+    shortest = 2.0 * args.node_spacing_m if kind == "free" else waves[0]
     exp.check_window(window, shortest)  # before the profile: its own checks say less
     if kind == "free":
         profile = FreeProfile(window, spacing=args.node_spacing_m, smoothness=args.smoothness_m)
     else:
-        profile = CosineProfile(window, count=count,
-                                wavelength_range=_range(args.wavelength_range_m,
-                                                        "--wavelength-range-m"))
+        profile = CosineProfile(window, count=count, wavelength_range=waves)
     print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s, "
           f"{3.6 * exp.speed:.4g} km/h, x0 = {exp.x0:.4g} m; fitting {args.profile} over "
           f"[{window[0]:.4g}, {window[1]:.4g}] m ({profile.n_params} parameters)")
     start = None
     if args.start is not None:
         start = np.asarray(_floats(args.start, "--start"))
-        if kind == "cosine":  # given as mm, m, m per cosine
-            start = (start.reshape(-1, 3) * np.array([1e-3, 1.0, 1.0])).ravel() \
-                if start.size % 3 == 0 else start
-        else:
-            start = 1e-3 * start
+        # mm, m, m per cosine, or mm per node; a wrong count is fit()'s error to give
+        scale = np.array([1e-3, 1.0, 1.0]) if kind == "cosine" else np.array([1e-3])
+        if start.size % scale.size == 0:
+            start = start * np.tile(scale, start.size // scale.size)
     result = fit(exp, profile, start=start, max_iter=args.max_iter, adam_steps=args.adam_steps)
 
     summary = write_fit(args.out, result, exp, profile=args.profile,

@@ -115,12 +115,11 @@ def simulate(
         # the run is padded to whole blocks; the padded steps must stay on the track too
         end = float(x_lead) + float(v) * dt * n_blocks * field_every
         if end > track.x_end:
-            longest = ((track.x_end - float(x_lead)) / float(v) // (dt * field_every)) \
-                * dt * field_every
             raise ValueError(
                 f"duration: the run is padded to whole blocks of field_every = {field_every} "
                 f"steps, and its last block would take the leading wheelset to x = {end:g} m > "
-                f"{track.x_end:g} m; duration must be <= {longest:.6g} s")
+                f"{track.x_end:g} m; duration must be <= "
+                f"{longest_run(track, float(x_lead), float(v), dt, field_every):.6g} s")
     args = (track, vehicle, settlement, jnp.asarray(speed), contact, irregularity, hertz,
             jnp.asarray(x0))
     static_args = dict(modes=modes, perfect=bool(perfect_contact))
@@ -129,6 +128,18 @@ def simulate(
         check_time_step(*args, **static_args, dt=float(dt), X0=X0)
     return _run(*args, X0, **static_args, dt=float(dt), n_blocks=n_blocks,
                 block=int(field_every), checkpoint=checkpoint)
+
+
+def run_length(duration, dt, field_every=FIELD_EVERY):
+    """The time (s) a run of ``duration`` actually covers: whole steps, whole blocks."""
+    n_steps = math.ceil(duration / dt - 1e-9)
+    return dt * field_every * -(-n_steps // field_every)
+
+
+def longest_run(track, x0, speed, dt, field_every=FIELD_EVERY):
+    """The longest run (s) that keeps the leading wheelset on the track, padding included."""
+    block = dt * field_every
+    return (track.x_end - x0) / speed // block * block
 
 
 def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):

@@ -23,7 +23,7 @@ import optax
 
 from ._pytree import check_range
 from .contact import ExactContact, SmoothContact
-from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, FIELD_EVERY, simulate
+from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, longest_run, run_length, simulate
 from .modal import ModeCounts
 from .record import Record
 from .settlement import check_on_track
@@ -114,10 +114,9 @@ class Experiment:
         if self.x0 - self._rear_offset < tr.x_start:
             raise ValueError(f"x0 must put every wheelset on the track: x0 >= "
                              f"{tr.x_start + self._rear_offset:g} m; got {self.x0:g} m")
-        n_steps = math.ceil(self.duration / self.dt - 1e-9)
-        end = self.x0 + self.speed * self.dt * FIELD_EVERY * -(-n_steps // FIELD_EVERY)
+        end = self.x0 + self.speed * run_length(self.duration, self.dt)
         if end > tr.x_end:
-            longest = (tr.x_end - self.x0) / self.speed - (FIELD_EVERY + 1) * self.dt
+            longest = longest_run(tr, self.x0, self.speed, self.dt) - self.dt
             raise ValueError(
                 f"the record is too long for the track: the leading wheelset would reach "
                 f"x = {end:.4g} m > {tr.x_end:g} m (track end); at {3.6 * self.speed:g} km/h "
@@ -219,9 +218,6 @@ class FitResult:
     def settlement(self):
         return self.profile.settlement(jnp.asarray(self.params))
 
-    def as_dict(self) -> dict:
-        return dict(zip(self.profile.names, map(float, self.params)))
-
 
 def _loss_fn(exp, profile):
     power = exp.reference_power
@@ -294,7 +290,7 @@ def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=15, adam_
             converged, reason = True, f"gradient <= gtol ({gtol:g})"
             break
         it += 1
-        _log(history, say, it, "adam" if in_adam else "lbfgs", value, g, profile, theta)
+        _log(history, say, it, "adam" if in_adam else "lbfgs", value, gmax, profile, theta)
         theta, state = new_theta, new_state
         if in_adam:
             continue
@@ -314,7 +310,7 @@ def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=15, adam_
     result = FitResult(
         profile=profile, params=p, std=np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov=cov,
         loss=final, data_loss=data_loss,
-        residual_rms=float(np.sqrt(np.mean((predicted - measured) ** 2))), iterations=it,
+        residual_rms=float(np.sqrt(np.mean(r**2))), iterations=it,
         converged=converged, reason=reason, start=p0, grid=P, grid_loss=grid_loss,
         history=tuple(history), predicted=predicted, measured=measured,
         seconds=time.perf_counter() - t_start)
@@ -323,8 +319,7 @@ def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=15, adam_
     return result
 
 
-def _log(history, say, it, phase, value, g, profile, theta):
-    value, gmax = float(value), float(jnp.max(jnp.abs(g)))
+def _log(history, say, it, phase, value, gmax, profile, theta):
     history.append((it, phase, value, gmax))
     say(f"  {it:4d} {phase:5s} loss {value:.6g}  |grad| {gmax:.3g}  "
         f"{profile.describe(profile.to_physical(theta))}")
@@ -426,8 +421,8 @@ def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rat
     if duration is None:
         hi = float(settlement.section[1])
         duration = (hi + CLEARANCE + rear - x0) / speed
-        longest = (track.x_end - x0) / speed - (FIELD_EVERY + 1) * dt
-        duration = min(duration, longest)
+        # the model runs one step past the last sample (Experiment.duration)
+        duration = min(duration, longest_run(track, x0, speed, dt) - dt)
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
     section = getattr(settlement, "section", None)
     if section is not None:

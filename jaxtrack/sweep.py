@@ -23,7 +23,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._pytree import check_range
 from .contact import ExactContact
-from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, FIELD_EVERY, check_time_step, simulate
+from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, check_time_step, run_length, simulate
 from .metrics import unloading_rate
 from .modal import ModeCounts
 from .settlement import CosineSettlement, check_on_track
@@ -117,9 +117,7 @@ def sweep(
     # plain mode, on the extreme cases (the vmapped cases are traced and skip it)
     check_on_track(CosineSettlement(float(amplitudes.max()), float(wavelengths.max()), centre),
                    track)
-    # simulate pads each run to whole blocks of FIELD_EVERY steps
-    padded = FIELD_EVERY * dt * math.ceil(math.ceil(duration / dt - 1e-9) / FIELD_EVERY)
-    end = x0 + speeds.max() * padded
+    end = x0 + speeds.max() * run_length(duration, dt)
     if end > track.x_end:
         raise ValueError(f"duration: at {speeds.max() * 3.6:g} km/h the leading wheelset would "
                          f"leave the track (x = {end:g} m > {track.x_end:g} m)")
