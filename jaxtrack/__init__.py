@@ -1,5 +1,6 @@
 """jaxtrack: differentiable vehicle-slab track dynamics over settled subgrade."""
 
+from . import metrics, ride  # noqa: F401  (modules: jt.metrics, jt.ride)
 from ._xla import avoid_cpu_scheduler_deadlock
 from .contact import ExactContact, SmoothContact
 from .dynamics import DynamicResult, check_time_step, simulate
@@ -17,7 +18,7 @@ from .settlement import (
 from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
 from .sweep import SweepResult, settlement_limits, sweep
 from .track import Track
-from .vehicle import Vehicle
+from .vehicle import VEHICLES, Vehicle, vehicle_preset
 from .wheelrail import Hertz
 
 # importing the modules above starts no computation; this must run before anything does
@@ -49,7 +50,9 @@ __all__ = [
     "SweepResult",
     "Track",
     "UniformSettlement",
+    "VEHICLES",
     "Vehicle",
+    "vehicle_preset",
     "base_deflection_at",
     "rail_deflection_at",
     "settlement_limits",

@@ -29,6 +29,20 @@ def _add_settlement_args(p):
                    help="width of the smooth contact law (mm; default 0.001 mm = 1 um)")
 
 
+def _add_vehicle_arg(p):
+    from .vehicle import VEHICLES
+
+    p.add_argument("--vehicle", choices=tuple(VEHICLES), default="crh3",
+                   help="vehicle preset: crh3 (default; Table 1 with Cpz and Csz exchanged, "
+                        "see the README) or crh3-table1 (Table 1's dampers as printed)")
+
+
+def _vehicle(args):
+    from .vehicle import vehicle_preset
+
+    return vehicle_preset(args.vehicle)
+
+
 def _static_case(args):
     from . import CosineSettlement, Track, solve_static
     from .contact import contact_law
@@ -80,7 +94,7 @@ def _cmd_run(args) -> int:
     import jax
     import numpy as np
 
-    from . import Vehicle, sample_irregularity, simulate
+    from . import sample_irregularity, simulate
     from .plotting import (
         plot_force_maps,
         plot_rail_snapshots,
@@ -98,17 +112,20 @@ def _cmd_run(args) -> int:
     if args.irregularity == "chinese-hsr":
         irregularity = sample_irregularity(jax.random.PRNGKey(args.seed), track.x_start, track.x_end)
     speed = args.speed_kmh / 3.6
+    vehicle = _vehicle(args)
+    summary["vehicle"] = args.vehicle
     results, leading = {}, {}
     for case, perfect in (("contact_failure", False), ("perfect_contact", True)):
-        r = simulate(track, Vehicle(), settlement, speed=speed, contact=law,
+        r = simulate(track, vehicle, settlement, speed=speed, contact=law,
                      perfect_contact=perfect, irregularity=irregularity)
         results[case] = r
-        summary["dynamic"][case] = dynamic_summary(r)
+        summary["dynamic"][case] = dynamic_summary(r, ride=irregularity is not None)
         leading[case] = leading_wheel_summary(r, settlement.section)
         np.savez(
             out / f"dynamic_{case}.npz",
             t_s=r.t, wheel_x_m=r.wheel_x, wheel_force_kN=1e-3 * np.asarray(r.wheel_force),
             carbody_acc_m_s2=r.carbody_acc, carbody_pitch_acc_rad_s2=r.carbody_pitch_acc,
+            carbody_acc_bogie_m_s2=r.carbody_acc_bogie,
             bogie_acc_m_s2=r.bogie_acc, rail_under_wheel_mm=1e3 * np.asarray(r.rail_under_wheel),
             field_t_s=r.field_t, x_rail_m=r.x_rail, rail_field_mm=1e3 * np.asarray(r.rail_field),
             fastener_field_kN=1e-3 * np.asarray(r.fastener_field), x_base_m=r.x_base,
@@ -128,8 +145,8 @@ def _cmd_run(args) -> int:
     plot_force_maps(results["contact_failure"], window, out / "fig14_force_maps.png")
 
     print(f"settlement {args.amplitude_mm:g} mm / {args.wavelength_m:g} m at x = "
-          f"{args.centre_m:g} m, {args.speed_kmh:g} km/h, contact {args.contact}, "
-          f"irregularity {args.irregularity}")
+          f"{args.centre_m:g} m, {args.speed_kmh:g} km/h, vehicle {args.vehicle}, contact "
+          f"{args.contact}, irregularity {args.irregularity}")
     print(f"  {'quantity':32s} {'contact failure':>16s} {'perfect contact':>16s}")
     fail, perf = summary["dynamic"]["contact_failure"], summary["dynamic"]["perfect_contact"]
     for key in fail:
@@ -169,7 +186,7 @@ def _cmd_sweep(args) -> int:
     import csv
 
     from .plotting import plot_limit_curves, plot_sweep_metric
-    from .sweep import DEFAULT_LIMITS, SWEEP_METRICS, settlement_limits, sweep
+    from .sweep import ACC_LIMIT_METRIC, DEFAULT_LIMITS, SWEEP_METRICS, settlement_limits, sweep
 
     amplitudes = 1e-3 * parse_grid(args.amplitude_mm, "--amplitude-mm")
     wavelengths = parse_grid(args.wavelength_m, "--wavelength-m")
@@ -177,10 +194,10 @@ def _cmd_sweep(args) -> int:
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = sweep(amplitudes, wavelengths, speeds, centre=args.centre_m,
-                   chunk_size=args.chunk_size)
+                   vehicle=_vehicle(args), chunk_size=args.chunk_size)
     limits = dict(DEFAULT_LIMITS)
     if args.max_carbody_acc is not None:
-        limits["max_carbody_acc"] = args.max_carbody_acc
+        limits[ACC_LIMIT_METRIC] = args.max_carbody_acc
     if args.max_unloading_rate is not None:
         limits["max_unloading_rate"] = args.max_unloading_rate
     amp, status = settlement_limits(result, limits)
@@ -281,8 +298,8 @@ def _cmd_synth(args) -> int:
         irregularity = sample_irregularity(key_irr, track.x_start, track.x_end)
     record = synthesize(settlement, speed=args.speed_kmh / 3.6, key=key_noise, x0=args.x0_m,
                         duration=args.duration_s, rate=args.rate_hz, noise=args.noise,
-                        irregularity=irregularity, track=track, modes=modes, dt=dt,
-                        contact=contact_law(args.contact, args.smooth_width_mm * 1e-3),
+                        irregularity=irregularity, track=track, vehicle=_vehicle(args),
+                        modes=modes, dt=dt, contact=contact_law(args.contact, args.smooth_width_mm * 1e-3),
                         sensor_offset=args.sensor_offset_m, with_position=not args.no_position)
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -342,7 +359,8 @@ def _cmd_fit(args) -> int:
     check_width = args.smooth_width_mm
     if not check_width > 0:
         raise ValueError(f"--smooth-width-mm must lie in (0, inf) mm; got {check_width:g}")
-    exp = Experiment.from_record(record, speed=speed, x0=x0, track=track, modes=modes, dt=dt,
+    exp = Experiment.from_record(record, speed=speed, x0=x0, track=track,
+                                 vehicle=_vehicle(args), modes=modes, dt=dt,
                                  contact=SmoothContact(1e-3 * args.smooth_width_mm),
                                  sensor_offset=args.sensor_offset_m, band=band)
     window = exp.coverage if args.window_m is None else _range(args.window_m, "--window-m")
@@ -366,7 +384,7 @@ def _cmd_fit(args) -> int:
     result = fit(exp, profile, start=start, max_iter=args.max_iter, adam_steps=args.adam_steps)
 
     summary = write_fit(args.out, result, exp, profile=args.profile,
-                        resolution=args.resolution)
+                        resolution=args.resolution, vehicle=args.vehicle)
     for key in ("amplitude_mm", "wavelength_m", "centre_m"):
         vals, stds = np.atleast_1d(summary[key]), np.atleast_1d(summary[key + "_std"])
         shown = ", ".join(f"{v:.6g}" + ("" if s is None else f" ± {s:.2g}")
@@ -377,7 +395,7 @@ def _cmd_fit(args) -> int:
     return 0
 
 
-def write_fit(out, result, exp, *, profile, resolution):
+def write_fit(out, result, exp, *, profile, resolution, vehicle="crh3"):
     """fit.json (mm and m at this edge), profile.csv for a free profile, and the two PNGs."""
     import csv
 
@@ -409,6 +427,7 @@ def write_fit(out, result, exp, *, profile, resolution):
         profile=profile, window_m=[float(window[0]), float(window[1])],
         speed_kmh=3.6 * exp.speed, x0_m=exp.x0, sensor_offset_m=exp.sensor_offset,
         band_hz=None if exp.band is None else list(exp.band), resolution=resolution,
+        vehicle=vehicle,
         multi_starts=int(result.grid.shape[0]), seconds=result.seconds,
     )
     (out / "fit.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -452,6 +471,7 @@ def main(argv=None) -> int:
     p.add_argument("--irregularity", choices=("none", "chinese-hsr"), default="none",
                    help="random vertical irregularity (Chinese high-speed PSD); default none")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the irregularity sample")
+    _add_vehicle_arg(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("sweep", help="grid of runs over amplitude x wavelength (x speed)")
@@ -461,9 +481,11 @@ def main(argv=None) -> int:
     p.add_argument("--centre-m", type=float, default=70.0, help="centre of the section (m)")
     p.add_argument("--chunk-size", type=int, default=None, help="cases per vmap batch")
     p.add_argument("--max-carbody-acc", type=float, default=None,
-                   help="limit on car-body acceleration (m/s^2; default 1.3)")
+                   help="limit on car-body acceleration on the floor over the bogies, "
+                        "unfiltered (m/s^2; default 1.3)")
     p.add_argument("--max-unloading-rate", type=float, default=None,
                    help="limit on wheel unloading rate (default 0.6)")
+    _add_vehicle_arg(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("synth", help="a synthetic car-body acceleration record (twin experiments)")
@@ -489,6 +511,7 @@ def main(argv=None) -> int:
                    help="random vertical irregularity in the record (default none)")
     p.add_argument("--no-position", action="store_true",
                    help="leave out the position_m column")
+    _add_vehicle_arg(p)
     _add_model_args(p)
     p.add_argument("--out", required=True, help="output CSV")
     p.set_defaults(func=_cmd_synth)
@@ -518,6 +541,7 @@ def main(argv=None) -> int:
                         "(cosine profiles) or one value per node in mm (free)")
     p.add_argument("--max-iter", type=int, default=100, help="L-BFGS iterations at most")
     p.add_argument("--adam-steps", type=int, default=15, help="Adam warm-up steps")
+    _add_vehicle_arg(p)
     _add_model_args(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_fit)

@@ -33,6 +33,7 @@ from .settlement import UniformSettlement, as_settlement, check_on_track
 from .static import _end_line, solve_static
 from .vehicle import (
     Vehicle,
+    floor_arms,
     vehicle_accelerations,
     vehicle_mass_vector,
     vehicle_static_state,
@@ -57,6 +58,7 @@ class DynamicResult:
     wheel_force: jnp.ndarray  # (nt, 4) N
     carbody_acc: jnp.ndarray  # (nt,) m/s^2 at the car-body centre
     carbody_pitch_acc: jnp.ndarray  # (nt,) rad/s^2
+    carbody_acc_bogie: jnp.ndarray  # (nt, 2) m/s^2 on the floor over the front, rear bogie
     bogie_acc: jnp.ndarray  # (nt, 2) m/s^2
     rail_under_wheel: jnp.ndarray  # (nt, 4) m
     max_fastener_force: jnp.ndarray  # (nt,) N, over all fasteners at each step
@@ -180,8 +182,13 @@ def _run(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, X0
                                    block=block, checkpoint=checkpoint)
     nt = n_blocks * block
     geo = track.geometry
+    series = _unpack_series(outs)
+    # a point at offset a (forward +) of the body centre moves by Z + a * beta
+    series["carbody_acc_bogie"] = (series["carbody_acc"][:, None]
+                                   + floor_arms(vehicle)[None, :]
+                                   * series["carbody_pitch_acc"][:, None])
     return DynamicResult(
-        t=dt * jnp.arange(nt), **_unpack_series(outs),
+        t=dt * jnp.arange(nt), **series,
         field_t=dt * block * jnp.arange(n_blocks), x_rail=jnp.asarray(geo.x_rail),
         rail_field=flds["rail"], fastener_field=flds["fastener"],
         x_base=jnp.asarray(geo.x_base), subgrade_field=flds["subgrade"],

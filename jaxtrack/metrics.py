@@ -9,6 +9,13 @@ samples; in practice ``scale * ln(k)`` for the k samples within a few
 continuous when the peak jumps from one wheel or time to another. Default
 scales (a few per cent of the quantity's range in the paper's example):
 100 N for forces, 0.005 m/s^2 for accelerations, 0.001 for unloading rates.
+
+Car-body acceleration is read at a measuring ``point``: ``"centre"`` (the body
+centre) or ``"bogie"`` (the floor ``Vehicle.floor_inboard`` inboard of each
+bogie centre, pitch included: the standards' points), optionally band-passed
+first (``band``: a ``jaxtrack.ride.FILTERS`` name or (low, high) Hz). Ride
+indices (Sperling's W, the ISO 2631-1 weighted r.m.s.) come from
+``jaxtrack.ride`` on the same series.
 """
 
 from __future__ import annotations
@@ -16,10 +23,15 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from . import ride
+
 __all__ = [
     "smooth_max",
     "peak_wheel_force",
     "peak_carbody_acc",
+    "carbody_series",
+    "sperling_index",
+    "weighted_rms_acc",
     "unloading_rate",
     "rms_carbody_acc",
     "peak_subgrade_force",
@@ -48,10 +60,35 @@ def peak_wheel_force(result, smooth=False, scale=FORCE_SCALE):
     return _peak(result.wheel_force, smooth, scale)
 
 
-def peak_carbody_acc(result, smooth=False, scale=ACC_SCALE):
-    """Largest |car-body acceleration| at the body centre (m/s^2)."""
-    a = result.carbody_acc
+POINTS = ("centre", "bogie")
+
+
+def carbody_series(result, point="centre", band=None):
+    """Car-body vertical acceleration (m/s^2): (nt, 1) at the centre or (nt, 2) over the
+    front and rear bogie, band-passed to ``band`` when given."""
+    if point == "centre":
+        a = result.carbody_acc[:, None]
+    elif point == "bogie":
+        a = result.carbody_acc_bogie
+    else:
+        raise ValueError(f"point must be one of {', '.join(POINTS)}; got {point!r}")
+    return a if band is None else ride.band_pass(a, result.dt, band)
+
+
+def peak_carbody_acc(result, smooth=False, scale=ACC_SCALE, point="centre", band=None):
+    """Largest |car-body acceleration| (m/s^2) at ``point``, over both points for "bogie"."""
+    a = carbody_series(result, point, band)
     return _peak(jnp.concatenate([a, -a]), smooth, scale)
+
+
+def sperling_index(result, point="bogie", direction="vertical"):
+    """Sperling's ride index W of the whole run, the larger of the points' (1)."""
+    return jnp.max(ride.sperling_index(carbody_series(result, point), result.dt, direction))
+
+
+def weighted_rms_acc(result, point="bogie"):
+    """ISO 2631-1 Wk-weighted r.m.s. car-body acceleration, the larger of the points' (m/s^2)."""
+    return jnp.max(ride.weighted_rms(carbody_series(result, point), result.dt))
 
 
 def unloading_rate(result, smooth=False, scale=RATE_SCALE):

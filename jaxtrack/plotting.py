@@ -91,16 +91,19 @@ def plot_static_forces(result: StaticResult, track, settlement, path):
 
 
 def plot_vehicle_response(failure, perfect, path):
-    """Fig. 12: leading-wheel force and car-body acceleration, both support models."""
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    """Fig. 12: leading-wheel force and car-body acceleration (body centre, and the floor
+    over the front bogie), both support models."""
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
     for r, label, style in ((failure, "contact failure", "-"), (perfect, "perfect contact", "--")):
         t = np.asarray(r.t)
         a1.plot(t, 1e-3 * np.asarray(r.wheel_force)[:, 0], style, lw=1, label=label)
         a2.plot(t, np.asarray(r.carbody_acc), style, lw=1, label=label)
+        a3.plot(t, np.asarray(r.carbody_acc_bogie)[:, 0], style, lw=1, label=label)
     a1.set_ylabel("leading wheel-rail force (kN)")
-    a2.set_ylabel("car-body acceleration (m/s², down +)")
-    a2.set_xlabel("t (s)")
-    for a in (a1, a2):
+    a2.set_ylabel("car-body acc., centre\n(m/s², down +)")
+    a3.set_ylabel("car-body acc., floor over\nfront bogie (m/s², down +)")
+    a3.set_xlabel("t (s)")
+    for a in (a1, a2, a3):
         a.grid(alpha=0.3)
         a.legend()
     fig.tight_layout()
@@ -151,7 +154,8 @@ _SWEEP_LABELS = {
     "max_wheel_force": ("max wheel force (kN)", 1e-3),
     "min_wheel_force": ("min wheel force (kN)", 1e-3),
     "max_unloading_rate": ("max wheel unloading rate (-)", 1.0),
-    "max_carbody_acc": ("max car-body acceleration (m/s²)", 1.0),
+    "max_carbody_acc": ("max car-body acceleration, centre (m/s²)", 1.0),
+    "max_carbody_acc_bogie": ("max car-body acceleration, over the bogies (m/s²)", 1.0),
     "max_rail_displacement": ("max rail displacement (mm)", 1e3),
     "max_subgrade_force": ("max subgrade force (kN)", 1e-3),
     "static_max_gap": ("static max gap (mm)", 1e3),

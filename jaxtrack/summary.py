@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import metrics
 from .static import StaticResult, rail_deflection_at
 from .track import Track
 
 __all__ = ["unsupported_length", "far_field_mask", "static_summary", "dynamic_summary",
-           "leading_wheel_summary", "STATIC_KEYS", "DYNAMIC_KEYS"]
+           "leading_wheel_summary", "STATIC_KEYS", "DYNAMIC_KEYS", "RIDE_KEYS"]
 
 STATIC_KEYS = (
     "rail_centre_deflection_mm",
@@ -112,26 +113,43 @@ DYNAMIC_KEYS = (
     "static_wheel_load_kN",
     "max_wheel_force_kN",
     "min_wheel_force_kN",
+    "leading_max_wheel_force_kN",
+    "leading_min_wheel_force_kN",
     "max_carbody_acc_m_s2",
+    "max_carbody_acc_bogie_m_s2",
     "max_rail_displacement_mm",
     "max_fastener_force_kN",
     "max_subgrade_force_kN",
 )
 
 
-def dynamic_summary(result) -> dict:
+# with random irregularity: the ride indices of the over-bogie points (the larger)
+RIDE_KEYS = ("sperling_index_bogie", "weighted_rms_acc_bogie_m_s2")
+
+
+def dynamic_summary(result, ride: bool = False) -> dict:
     """The numbers of one dynamic block of ``summary.json``: maxima over all wheels or
-    points and the whole run (kN, mm, m/s^2; acceleration as an absolute value)."""
+    points and the whole run (kN, mm, m/s^2; acceleration as an absolute value,
+    unfiltered; "bogie": the floor points over the bogies). ``ride`` adds
+    ``RIDE_KEYS`` (meaningful for runs with random irregularity)."""
     rail = max(float(np.max(result.rail_under_wheel)), float(np.max(result.rail_field)))
-    return {
+    lead = np.asarray(result.wheel_force)[:, 0]
+    out = {
         "static_wheel_load_kN": float(result.static_wheel_load) * 1e-3,
         "max_wheel_force_kN": float(np.max(result.wheel_force)) * 1e-3,
         "min_wheel_force_kN": float(np.min(result.wheel_force)) * 1e-3,
+        "leading_max_wheel_force_kN": float(np.max(lead)) * 1e-3,
+        "leading_min_wheel_force_kN": float(np.min(lead)) * 1e-3,
         "max_carbody_acc_m_s2": float(np.max(np.abs(result.carbody_acc))),
+        "max_carbody_acc_bogie_m_s2": float(np.max(np.abs(result.carbody_acc_bogie))),
         "max_rail_displacement_mm": rail * 1e3,
         "max_fastener_force_kN": float(np.max(result.max_fastener_force)) * 1e-3,
         "max_subgrade_force_kN": float(np.max(result.max_subgrade_force)) * 1e-3,
     }
+    if ride:
+        out["sperling_index_bogie"] = float(metrics.sperling_index(result, "bogie"))
+        out["weighted_rms_acc_bogie_m_s2"] = float(metrics.weighted_rms_acc(result, "bogie"))
+    return out
 
 
 def leading_wheel_summary(result, section) -> dict:

@@ -32,14 +32,16 @@ from .track import Track
 from .vehicle import Vehicle, wheel_offsets
 from .wheelrail import Hertz
 
-__all__ = ["SweepResult", "sweep", "settlement_limits", "SWEEP_METRICS", "DEFAULT_LIMITS"]
+__all__ = ["SweepResult", "sweep", "settlement_limits", "SWEEP_METRICS", "DEFAULT_LIMITS",
+           "ACC_LIMIT_METRIC"]
 
 # name: unit of the SI value
 SWEEP_METRICS = {
     "max_wheel_force": "N",
     "min_wheel_force": "N",
     "max_unloading_rate": "1",
-    "max_carbody_acc": "m/s^2",
+    "max_carbody_acc": "m/s^2",  # at the body centre
+    "max_carbody_acc_bogie": "m/s^2",  # on the floor over the bogies (the larger point)
     "max_rail_displacement": "m",
     "max_subgrade_force": "N",
     "static_max_gap": "m",
@@ -49,8 +51,11 @@ SWEEP_METRICS = {
 # Limits commonly applied to high-speed lines in Chinese practice (override as needed):
 # wheel unloading rate dP/P <= 0.6 (GB/T 5599, TB 10761 running-safety criterion) and
 # vertical car-body acceleration <= 1.3 m/s^2 (TB 10621 high-speed design code,
-# ride-comfort criterion for the vertical direction).
-DEFAULT_LIMITS = {"max_unloading_rate": 0.6, "max_carbody_acc": 1.3}
+# ride-comfort criterion for the vertical direction). The acceleration is judged where
+# the standards measure it, on the car-body floor over the bogies (GB/T 5599: 1 m
+# inboard of each bogie centre), unfiltered: 2-3 times the body-centre value here.
+ACC_LIMIT_METRIC = "max_carbody_acc_bogie"
+DEFAULT_LIMITS = {"max_unloading_rate": 0.6, ACC_LIMIT_METRIC: 1.3}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,7 +162,7 @@ def _case(p, track, vehicle, contact, hertz, *, centre, modes, dt, duration, x0)
     free = (st.z_base - st.settlement <= 0) & inside
     return jnp.stack([
         jnp.max(r.wheel_force), jnp.min(r.wheel_force), unloading_rate(r),
-        jnp.max(jnp.abs(r.carbody_acc)),
+        jnp.max(jnp.abs(r.carbody_acc)), jnp.max(jnp.abs(r.carbody_acc_bogie)),
         jnp.maximum(jnp.max(r.rail_under_wheel), jnp.max(r.rail_field)),
         jnp.max(r.max_subgrade_force), jnp.max(st.gap), track.grid_spacing * jnp.sum(free),
     ])

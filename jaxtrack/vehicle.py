@@ -1,22 +1,45 @@
-"""The CRH3 vehicle, half car on one rail (paper Table 1)."""
+"""The CRH3 vehicle, half car on one rail (paper Table 1), and its presets."""
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
 
-from ._pytree import check_positive, check_range, pytree_dataclass
+from ._pytree import _concrete, check_positive, check_range, pytree_dataclass
 
-__all__ = ["Vehicle", "vehicle_accelerations", "vehicle_static_state", "wheel_offsets"]
+__all__ = ["Vehicle", "VEHICLES", "vehicle_preset", "vehicle_accelerations",
+           "vehicle_static_state", "wheel_offsets", "floor_arms"]
+
+# Table 1 as printed: Cpz = 1.96e5 N s/m (primary, per axle box), Csz = 1.96e4 N s/m
+# (secondary, per bogie side). Almost certainly swapped in print, see Vehicle.
+TABLE1_PRIMARY_DAMPING = 1.96e5
+TABLE1_SECONDARY_DAMPING = 1.96e4
+
+# GB/T 5599-2019 (and GB 5599-85 before it) puts the car-body accelerometers on the
+# floor 1000 mm from each bogie centre towards the car-body centre; EN 12299 and
+# EN 14363 also measure on the floor above the bogies.
+FLOOR_INBOARD = 1.0  # m
 
 
 @pytree_dataclass
 class Vehicle:
     """CRH3 EMU, half car on one rail: masses and inertias are half of Table 1.
 
-    Table 1 prints the car-body mass as 3.96e3 kg; that is a misprint for
-    3.96e4 kg, which is what J_c = 1.9404e6 kg m^2 and the ~66 kN static
-    wheel load both require. One primary spring-damper per wheel and one
-    secondary per bogie side, at the table's values.
+    The defaults are ``Vehicle.crh3()``, Table 1 with two misprints corrected:
+
+    * the car-body mass is printed as 3.96e3 kg; J_c = 1.9404e6 kg m^2 and the
+      ~66 kN static wheel load both require 3.96e4 kg;
+    * the two vertical dampers are printed swapped. As printed (Cpz = 1.96e5
+      N s/m per axle box) the bogie bounce mode has a damping ratio of about
+      3.2 and the bogies reach ~3 g over the paper's 10 mm settlement;
+      exchanged (Cpz = 1.96e4, Csz = 1.96e5) the model gives the paper's
+      car-body acceleration and peak wheel force (README, "Dynamic results").
+      ``Vehicle.crh3_table1()`` keeps Table 1 as printed (mass still corrected).
+
+    One primary spring-damper per wheel and one secondary per bogie side.
+    ``floor_inboard`` places the two over-bogie measuring points on the car
+    body: that far from each bogie centre towards the body centre.
     """
 
     car_mass: float = 0.5 * 3.96e4  # kg
@@ -25,13 +48,26 @@ class Vehicle:
     bogie_pitch_inertia: float = 0.5 * 1.752e3  # kg m^2
     wheelset_mass: float = 0.5 * 2.0e3  # kg
     primary_stiffness: float = 1.176e6  # N/m per wheel
-    primary_damping: float = 1.96e5  # N s/m per wheel (as printed)
+    primary_damping: float = TABLE1_SECONDARY_DAMPING  # N s/m per wheel (Table 1 prints it as Csz)
     secondary_stiffness: float = 6.0e5  # N/m per bogie side
-    secondary_damping: float = 1.96e4  # N s/m per bogie side
+    secondary_damping: float = TABLE1_PRIMARY_DAMPING  # N s/m per bogie side (printed as Cpz)
     bogie_distance: float = 17.5  # m between bogie centres
     wheelbase: float = 2.5  # m
     wheel_radius: float = 0.43  # m
     g: float = 9.81  # m/s^2
+    floor_inboard: float = FLOOR_INBOARD  # m, measuring points inboard of each bogie centre
+
+    @classmethod
+    def crh3(cls, **changes) -> Vehicle:
+        """The default: Table 1 with the car-body mass and the two dampers corrected."""
+        return cls(**changes)
+
+    @classmethod
+    def crh3_table1(cls, **changes) -> Vehicle:
+        """Table 1 as printed (Cpz = 1.96e5, Csz = 1.96e4 N s/m); car-body mass corrected."""
+        dampers = dict(primary_damping=TABLE1_PRIMARY_DAMPING,
+                       secondary_damping=TABLE1_SECONDARY_DAMPING)
+        return cls(**{**dampers, **changes})
 
     def __post_init__(self):
         for name in (
@@ -42,6 +78,9 @@ class Vehicle:
             check_positive(f"Vehicle.{name}", getattr(self, name))
         for name in ("primary_damping", "secondary_damping"):
             check_range(f"Vehicle.{name}", getattr(self, name), 0.0)
+        lc = _concrete(self.bogie_distance)
+        check_range("Vehicle.floor_inboard", self.floor_inboard, 0.0,
+                    0.5 * float(lc) if lc is not None else math.inf, unit="m")
 
     @property
     def total_mass(self):
@@ -51,6 +90,23 @@ class Vehicle:
     def static_wheel_load(self):
         """N per wheel on a level track."""
         return self.total_mass * self.g / 4.0
+
+
+VEHICLES = {"crh3": Vehicle.crh3, "crh3-table1": Vehicle.crh3_table1}
+
+
+def vehicle_preset(name: str) -> Vehicle:
+    """The preset called ``name`` (``VEHICLES``: "crh3", the default, or "crh3-table1")."""
+    if name not in VEHICLES:
+        raise ValueError(f"vehicle must be one of {', '.join(VEHICLES)}; got {name!r}")
+    return VEHICLES[name]()
+
+
+def floor_arms(vehicle):
+    """Offsets (m, forward +) of the over-bogie measuring points from the car-body centre:
+    (front, rear), ``floor_inboard`` inboard of each bogie centre."""
+    arm = 0.5 * vehicle.bogie_distance - vehicle.floor_inboard
+    return jnp.stack([arm, -arm])
 
 
 def wheel_offsets(vehicle):

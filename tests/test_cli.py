@@ -42,7 +42,7 @@ def test_run_command_writes_summary_and_series(tmp_path):
     out = tmp_path / "run"
     assert main(["run", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary) == {"static", "dynamic"}
+    assert set(summary) == {"static", "dynamic", "vehicle"} and summary["vehicle"] == "crh3"
     assert tuple(summary["static"]) == STATIC_KEYS
     assert set(summary["dynamic"]) == {"contact_failure", "perfect_contact"}
     for case, block in summary["dynamic"].items():
@@ -53,13 +53,30 @@ def test_run_command_writes_summary_and_series(tmp_path):
         assert data["t_s"][-1] >= 1.0 - 2e-4
         assert data["wheel_x_m"].shape == (nt, 4) and data["wheel_force_kN"].shape == (nt, 4)
         assert data["carbody_acc_m_s2"].shape == (nt,)
+        assert data["carbody_acc_bogie_m_s2"].shape == (nt, 2)
         assert block["max_wheel_force_kN"] == pytest.approx(data["wheel_force_kN"].max(), rel=1e-12)
+        assert block["leading_max_wheel_force_kN"] == pytest.approx(
+            data["wheel_force_kN"][:, 0].max(), rel=1e-12)
+        assert block["leading_min_wheel_force_kN"] == pytest.approx(
+            data["wheel_force_kN"][:, 0].min(), rel=1e-12)
+        assert block["max_carbody_acc_bogie_m_s2"] == pytest.approx(
+            np.abs(data["carbody_acc_bogie_m_s2"]).max(), rel=1e-12)
         # the leading wheelset reaches the section (x = 65 m) at about 0.39 s
         i = np.argmin(np.abs(data["wheel_x_m"][:, 0] - 65.0))
         assert data["t_s"][i] == pytest.approx(0.39, abs=0.005)
     for name in ("fig10_static_deflections", "fig11_static_forces", "fig12_vehicle_response",
                  "fig13_rail_displacement", "fig14_force_maps"):
         assert (out / f"{name}.png").stat().st_size > 10_000
+    # Table 1's dampers as printed: the same keys, the over-damped primary suspension
+    # lets less of the settlement through to the car body (README: 0.31 against 0.67 m/s^2)
+    other = tmp_path / "table1"
+    assert main(["run", "--vehicle", "crh3-table1", "--out", str(other)]) == 0
+    printed = json.loads((other / "summary.json").read_text())
+    assert printed["vehicle"] == "crh3-table1"
+    for case, block in printed["dynamic"].items():
+        assert tuple(block) == DYNAMIC_KEYS, case
+        default = summary["dynamic"][case]["max_carbody_acc_m_s2"]
+        assert block["max_carbody_acc_m_s2"] < 0.75 * default, case
 
 
 @pytest.mark.slow
@@ -71,7 +88,7 @@ def test_sweep_command(tmp_path, capsys):
     rows = list(csv.DictReader(open(out / "sweep.csv")))
     assert len(rows) == 2
     assert {"speed_kmh", "wavelength_m", "amplitude_mm", "max_wheel_force_kN",
-            "max_carbody_acc_m_s2", "static_max_gap_mm"} <= set(rows[0])
+            "max_carbody_acc_m_s2", "max_carbody_acc_bogie_m_s2", "static_max_gap_mm"} <= set(rows[0])
     # the 10 mm / 10 m row is the paper's case: the same numbers as jaxtrack run
     track = jt.Track().centred_on(70.0)
     s = jt.CosineSettlement(0.010, 10.0, 70.0)

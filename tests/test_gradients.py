@@ -85,11 +85,15 @@ def test_gradients_finite_through_contact_switches():
 
 
 def test_smooth_contact_tends_to_exact_in_the_dynamics():
+    """Measured (largest relative error of the three outputs): 4e-2, 3e-3, 3e-5, 7e-5, 1e-5
+    at widths 1e-4 ... 1e-8 m. Below 1 um the difference stops shrinking steadily at a floor
+    of ~1e-4 (~1 N of wheel force, ~1e-5 of unloading rate), the exact step law's own
+    error: it switches the subgrade stiffness inside a time step."""
     exact = np.asarray(outputs(jnp.asarray(P0), jt.ExactContact()))
     errors = [np.abs(np.asarray(outputs(jnp.asarray(P0), jt.SmoothContact(w))) / exact - 1).max()
-              for w in (1e-5, 1e-6, 1e-7)]
-    assert errors[0] > errors[1] > errors[2]
-    assert errors[2] < 1e-3
+              for w in (1e-4, 1e-5, 1e-6, 1e-7)]
+    assert errors[0] > errors[1] > 10 * errors[2]
+    assert max(errors[2:]) < 1e-4
 
 
 def test_smooth_maxima_bound_the_exact_ones():

@@ -37,6 +37,9 @@ def test_rows_equal_single_runs(small):
             "min_wheel_force": float(jnp.min(r.wheel_force)),
             "max_unloading_rate": 1.0 - float(jnp.min(r.wheel_force)) / float(r.static_wheel_load),
             "max_carbody_acc": float(jnp.max(jnp.abs(r.carbody_acc))),
+            # the floor 1 m inboard of each bogie centre, 17.5 m apart
+            "max_carbody_acc_bogie": max(float(jnp.max(jnp.abs(r.carbody_acc + s * 7.75 * r.carbody_pitch_acc)))
+                                         for s in (1.0, -1.0)),
             "max_rail_displacement": max(float(jnp.max(r.rail_under_wheel)), float(jnp.max(r.rail_field))),
             "max_subgrade_force": float(jnp.max(r.max_subgrade_force)),
             "static_max_gap": float(jnp.max(st.gap)),
@@ -75,13 +78,13 @@ def test_limits_interpolate_on_the_grid():
     s = np.array([10.0, 20.0])
     acc = np.stack([1.3 * a / 0.0123, 1.3 * a / 0.030])[None]  # reaches 1.3 at 12.3 mm / never
     rate = np.stack([0.6 * a / 0.017, 0.6 * a / 0.0042])[None]  # 17 mm / below the grid
-    res = SweepResult(a, s, np.array([83.3]), {"max_carbody_acc": acc, "max_unloading_rate": rate},
+    res = SweepResult(a, s, np.array([83.3]), {"max_carbody_acc_bogie": acc, "max_unloading_rate": rate},
                       1.0, 0.0)
     amp, status = settlement_limits(res)
     assert amp[0, 0] == pytest.approx(0.0123)
     assert status[0, 0] == 0
     assert status[0, 1] == -1 and amp[0, 1] == a[0]
-    amp, status = settlement_limits(res, {"max_carbody_acc": 1.3})
+    amp, status = settlement_limits(res, {"max_carbody_acc_bogie": 1.3})
     assert status[0, 1] == 1 and amp[0, 1] == a[-1]
     with pytest.raises(ValueError, match="unknown metric 'peak'"):
         settlement_limits(res, {"peak": 1.0})
