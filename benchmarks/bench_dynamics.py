@@ -33,32 +33,32 @@ def measure(numpy_steps):
 
     track, vehicle, s = jt.Track(), jt.Vehicle(), jt.CosineSettlement()
     modes = jt.ModeCounts.for_track(track)
-    args = (track, vehicle, s, jnp.asarray(300 / 3.6), jt.ExactContact(), None,
-            jt.Hertz.worn(), jnp.asarray(32.5))
-    kw = dict(modes=modes, dt=1e-4, perfect=False, n_blocks=500, block=20, checkpoint="step")
+    scenario = jt.Scenario(track, vehicle, s, speed=jnp.asarray(300 / 3.6), x0=jnp.asarray(32.5),
+                           hertz=jt.Hertz.worn())
+    kw = dict(modes=modes, dt=1e-4, n_blocks=500, block=20, checkpoint="step")
     t0 = time.perf_counter()
-    X0 = _initial_state(*args, modes=modes, perfect=False)
-    compiled = _run.lower(*args, X0, **kw).compile()
+    X0, init_result = _initial_state(scenario, modes=modes)
+    compiled = _run.lower(scenario, X0, init_result, **kw).compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
-    compiled(*args, X0).wheel_force.block_until_ready()
+    compiled(scenario, X0, init_result).wheel_force.block_until_ready()
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
-        r = compiled(*args, X0)
+        r = compiled(scenario, X0, init_result)
         r.wheel_force.block_until_ready()
         times.append(time.perf_counter() - t0)
     fwd = min(times)
     n_steps = r.t.size
     # the whole plain call: initial state, time-step check and run
-    jt.simulate(track, vehicle, s).wheel_force.block_until_ready()
+    jt.simulate(jt.Scenario(track, vehicle, s)).wheel_force.block_until_ready()
     t0 = time.perf_counter()
-    jt.simulate(track, vehicle, s).wheel_force.block_until_ready()
+    jt.simulate(jt.Scenario(track, vehicle, s)).wheel_force.block_until_ready()
     end_to_end = time.perf_counter() - t0
 
     # numpy: same model, same step
-    m = _Model(*args, modes, 1e-4, False)
-    X = np.asarray(_initial_state(*args, modes=modes, perfect=False))
+    m = _Model(scenario, modes, 1e-4)
+    X = np.asarray(_initial_state(scenario, modes=modes)[0])
     P = {k: np.asarray(getattr(m, k)) for k in ("Phi_r", "Phi_b", "Xs", "w2_r", "w2_s", "w2_b",
                                                   "grav_r", "grav_s", "grav_b", "z0", "offsets")}
     k1, c1 = float(track.fastener_stiffness), float(track.fastener_damping)

@@ -32,8 +32,9 @@ def child(mode):
 
     def metric(p):  # amplitude, wavelength, centre, subgrade modulus, speed
         tr = dataclasses.replace(track, subgrade_modulus=p[3])
-        r = jt.simulate(tr, vehicle, jt.CosineSettlement(p[0], p[1], p[2]), speed=p[4],
-                        duration=1.0, contact=jt.SmoothContact(1e-6), checkpoint=ck)
+        r = jt.simulate(jt.Scenario(tr, vehicle, jt.CosineSettlement(p[0], p[1], p[2]),
+                                    speed=p[4], contact=jt.SmoothContact(1e-6)),
+                        duration=1.0, checkpoint=ck)
         return metrics.peak_wheel_force(r, smooth=True)
 
     p0 = jnp.array([0.010, 10.0, 70.0, 1.9e8, 300 / 3.6])

@@ -18,9 +18,9 @@ import numpy as np
 
 import jaxtrack as jt
 from jaxtrack import inverse
-from jaxtrack.cli import RESOLUTIONS
 from jaxtrack.inverse import Experiment, fit, synthesize
 from jaxtrack.profiles import CosineProfile, FreeProfile
+from jaxtrack.resolution import RESOLUTIONS
 
 
 def _timed(f, *a):

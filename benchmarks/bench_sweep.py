@@ -29,10 +29,11 @@ def measure(batches, steps, loop_cases):
     out = {"devices": jax.device_count()}
     # a Python loop of single simulate() calls (each: initial state, dt check, run)
     track = jt.Track()
-    jt.simulate(track, None, jt.CosineSettlement(0.01, 10.0, 70.0), duration=duration)
+    jt.simulate(jt.Scenario(track, settlement=jt.CosineSettlement(0.01, 10.0, 70.0)),
+                duration=duration)
     t0 = time.perf_counter()
     for a in np.linspace(0.005, 0.02, loop_cases):
-        jt.simulate(track, None, jt.CosineSettlement(float(a), 10.0, 70.0),
+        jt.simulate(jt.Scenario(track, settlement=jt.CosineSettlement(float(a), 10.0, 70.0)),
                     duration=duration).wheel_force.block_until_ready()
     out["loop_per_case"] = (time.perf_counter() - t0) / loop_cases
     for b in batches:

@@ -4,11 +4,13 @@ from . import metrics, ride  # noqa: F401  (modules: jt.metrics, jt.ride)
 from ._xla import avoid_cpu_scheduler_deadlock
 from .contact import ExactContact, SmoothContact
 from .dynamics import DynamicResult, check_time_step, simulate
+from .fixed_point import RESULTS
 from .inverse import Experiment, FitResult, fit, synthesize
-from .irregularity import Irregularity, sample_irregularity
+from .irregularity import Irregularity, IrregularitySum, sample_irregularity
 from .modal import ModeCounts
 from .profiles import CosineProfile, FreeProfile
 from .record import Record, read_record, write_record
+from .scenario import Scenario
 from .settlement import (
     CosineSettlement,
     FreeFormSettlement,
@@ -18,7 +20,7 @@ from .settlement import (
 from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
 from .sweep import SweepResult, settlement_limits, sweep
 from .track import Track
-from .vehicle import VEHICLES, Vehicle, vehicle_preset
+from .vehicle import VEHICLES, AbstractVehicle, Train, Vehicle, vehicle_preset
 from .wheelrail import Hertz
 
 # importing the modules above starts no computation; this must run before anything does
@@ -38,6 +40,9 @@ __all__ = [
     "DynamicResult",
     "Hertz",
     "Irregularity",
+    "IrregularitySum",
+    "RESULTS",
+    "Scenario",
     "ModeCounts",
     "check_time_step",
     "sample_irregularity",
@@ -50,6 +55,8 @@ __all__ = [
     "SweepResult",
     "Track",
     "UniformSettlement",
+    "AbstractVehicle",
+    "Train",
     "VEHICLES",
     "Vehicle",
     "vehicle_preset",

@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import math
 import pathlib
 import sys
 
 import numpy as np
+
+from ._pytree import check_range
+
+# constants only: importing these modules starts no JAX computation
+from .contact import DEFAULT_SMOOTH_WIDTH
+from .dynamics import DEFAULT_SPEED, DEFAULT_X0
+from .inverse import DEFAULT_ADAM_STEPS, DEFAULT_MAX_ITER, DEFAULT_RATE
+from .profiles import DEFAULT_NODE_SPACING, DEFAULT_SMOOTHNESS, DEFAULT_WAVELENGTH_RANGE
+from .resolution import RESOLUTIONS
+from .settlement import CosineSettlement
+from .track import Track
+
+KMH = 3.6  # km/h per m/s
 
 __all__ = ["main"]
 
@@ -19,14 +32,26 @@ def _enable_x64():
     jax.config.update("jax_enable_x64", True)
 
 
+# the defaults of the paper's example, from the library's own
+_PAPER = {f.name: f.default for f in dataclasses.fields(CosineSettlement)}
+
+
 def _add_settlement_args(p):
-    p.add_argument("--amplitude-mm", type=float, default=10.0, help="settlement amplitude A (mm)")
-    p.add_argument("--wavelength-m", type=float, default=10.0, help="settlement wavelength s (m)")
-    p.add_argument("--centre-m", type=float, default=70.0, help="centre of the settled section (m)")
+    p.add_argument("--amplitude-mm", type=float, default=1e3 * _PAPER["amplitude"],
+                   help="settlement amplitude A (mm)")
+    p.add_argument("--wavelength-m", type=float, default=_PAPER["wavelength"],
+                   help="settlement wavelength s (m)")
+    p.add_argument("--centre-m", type=float, default=_PAPER["centre"],
+                   help="centre of the settled section (m)")
     p.add_argument("--contact", choices=("exact", "smooth"), default="exact",
                    help="subgrade contact law (default: exact, the paper's step law)")
-    p.add_argument("--smooth-width-mm", type=float, default=1e-3,
-                   help="width of the smooth contact law (mm; default 0.001 mm = 1 um)")
+    _add_smooth_width_arg(p)
+
+
+def _add_smooth_width_arg(p):
+    p.add_argument("--smooth-width-mm", type=float, default=1e3 * DEFAULT_SMOOTH_WIDTH,
+                   help=f"width of the smooth contact law (mm; default "
+                        f"{1e3 * DEFAULT_SMOOTH_WIDTH:g} mm)")
 
 
 def _add_vehicle_arg(p):
@@ -43,13 +68,20 @@ def _vehicle(args):
     return vehicle_preset(args.vehicle)
 
 
-def _static_case(args):
+def _static_case(args, vehicle=None):
+    """Track, settlement, contact law and the static solve; with a ``vehicle``, the track and
+    section are laid out for it (``scenario.layout_for``), else as given."""
     from . import CosineSettlement, Track, solve_static
     from .contact import contact_law
+    from .scenario import layout_for
 
-    track = Track().centred_on(args.centre_m)
+    centre = args.centre_m
+    if vehicle is None:
+        track = Track().centred_on(centre)
+    else:
+        track, _, centre = layout_for(vehicle, args.wavelength_m, centre)
     settlement = CosineSettlement(
-        amplitude=args.amplitude_mm * 1e-3, wavelength=args.wavelength_m, centre=args.centre_m
+        amplitude=args.amplitude_mm * 1e-3, wavelength=args.wavelength_m, centre=centre
     )
     law = contact_law(args.contact, args.smooth_width_mm * 1e-3)
     return track, settlement, law, solve_static(track, settlement, contact=law)
@@ -64,10 +96,7 @@ def _cmd_static(args) -> int:
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     track, settlement, _, result = _static_case(args)
-    if not bool(result.converged):
-        why = "cycled between two contact sets" if bool(result.cycling) else "hit max_iter"
-        print(f"warning: static contact iteration did not converge ({why})", file=sys.stderr)
-    summary = static_summary(result, track, settlement)
+    summary = static_summary(result)
     (out / "static.json").write_text(json.dumps(summary, indent=2) + "\n")
     np.savez(
         out / "static.npz",
@@ -79,22 +108,38 @@ def _cmd_static(args) -> int:
         mortar_force_kN=1e-3 * np.asarray(result.mortar_force),
         subgrade_force_kN=1e-3 * np.asarray(result.subgrade_force),
     )
-    plot_static_deflections(result, track, settlement, out / "fig10_static_deflections.png")
-    plot_static_forces(result, track, settlement, out / "fig11_static_forces.png")
+    plot_static_deflections(result, out / "fig10_static_deflections.png")
+    plot_static_forces(result, out / "fig11_static_forces.png")
     print(f"static settlement {args.amplitude_mm:g} mm / {args.wavelength_m:g} m at "
           f"x = {args.centre_m:g} m, contact {args.contact}")
     for key, value in summary.items():
         print(f"  {key:32s} {value:10.4g}")
     print(f"wrote {out}/static.json, static.npz, fig10_static_deflections.png, "
           "fig11_static_forces.png")
-    return 0
+    return _report_results([("static contact iteration", result.result)])
+
+
+# exit status of a command whose outputs were written but an inner solve did not converge
+NOT_CONVERGED = 3
+
+
+def _report_results(solves) -> int:
+    """Print an error for each (what, RESULTS code) that is not successful; the exit status."""
+    from .fixed_point import RESULTS, describe_result
+
+    failed = [(what, int(np.max(code))) for what, code in solves
+              if int(np.max(code)) != RESULTS.successful]
+    for what, code in failed:
+        print(f"jaxtrack: error: {what}: {describe_result(code)} (outputs written anyway)",
+              file=sys.stderr)
+    return NOT_CONVERGED if failed else 0
 
 
 def _cmd_run(args) -> int:
     import jax
     import numpy as np
 
-    from . import sample_irregularity, simulate
+    from . import Scenario, Train, sample_irregularity, simulate
     from .plotting import (
         plot_force_maps,
         plot_rail_snapshots,
@@ -102,25 +147,39 @@ def _cmd_run(args) -> int:
         plot_static_forces,
         plot_vehicle_response,
     )
-    from .summary import dynamic_summary, leading_wheel_summary, static_summary
+    from .scenario import layout_for
+    from .summary import (
+        DYNAMIC_KEYS,
+        car_summaries,
+        dynamic_summary,
+        leading_wheel_summary,
+        static_summary,
+    )
 
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    track, settlement, law, static = _static_case(args)
-    summary = {"static": static_summary(static, track, settlement), "dynamic": {}}
+    check_range("--cars", args.cars, 1)
+    vehicle = _vehicle(args) if args.cars == 1 else Train.of(args.cars, _vehicle(args))
+    track, settlement, law, static = _static_case(args, vehicle)
+    _, x0, _ = layout_for(vehicle, args.wavelength_m, args.centre_m)
+    summary = {"static": static_summary(static), "dynamic": {}}
     irregularity = None
     if args.irregularity == "chinese-hsr":
         irregularity = sample_irregularity(jax.random.PRNGKey(args.seed), track.x_start, track.x_end)
-    speed = args.speed_kmh / 3.6
-    vehicle = _vehicle(args)
+    speed = args.speed_kmh / KMH
     summary["vehicle"] = args.vehicle
+    summary["cars"] = args.cars
     results, leading = {}, {}
-    for case, perfect in (("contact_failure", False), ("perfect_contact", True)):
-        r = simulate(track, vehicle, settlement, speed=speed, contact=law,
-                     perfect_contact=perfect, irregularity=irregularity)
+    scenario = Scenario(track, vehicle, settlement, speed=speed, contact=law,
+                        irregularity=irregularity, x0=x0)
+    for case, run in (("contact_failure", scenario), ("perfect_contact",
+                                                      scenario.perfect_contact())):
+        r = simulate(run)
         results[case] = r
         summary["dynamic"][case] = dynamic_summary(r, ride=irregularity is not None)
-        leading[case] = leading_wheel_summary(r, settlement.section)
+        if args.cars > 1:
+            summary["dynamic"][case]["cars"] = car_summaries(r)
+        leading[case] = leading_wheel_summary(r)
         np.savez(
             out / f"dynamic_{case}.npz",
             t_s=r.t, wheel_x_m=r.wheel_x, wheel_force_kN=1e-3 * np.asarray(r.wheel_force),
@@ -136,27 +195,34 @@ def _cmd_run(args) -> int:
     (out / "leading_wheel.json").write_text(json.dumps(leading, indent=2) + "\n")
     lo, hi = (float(v) for v in settlement.section)
     window = (lo - 15.0, hi + 15.0)
-    plot_static_deflections(static, track, settlement, out / "fig10_static_deflections.png")
-    plot_static_forces(static, track, settlement, out / "fig11_static_forces.png")
+    plot_static_deflections(static, out / "fig10_static_deflections.png")
+    plot_static_forces(static, out / "fig11_static_forces.png")
     plot_vehicle_response(results["contact_failure"], results["perfect_contact"],
                           out / "fig12_vehicle_response.png")
     plot_rail_snapshots(results["contact_failure"], (0.30, 0.39, 0.45, 0.57, 0.75), window,
                         out / "fig13_rail_displacement.png")
     plot_force_maps(results["contact_failure"], window, out / "fig14_force_maps.png")
 
+    cars = f" x {args.cars} cars (x0 = {x0:g} m, {track.length:g} m track)" if args.cars > 1 else ""
     print(f"settlement {args.amplitude_mm:g} mm / {args.wavelength_m:g} m at x = "
-          f"{args.centre_m:g} m, {args.speed_kmh:g} km/h, vehicle {args.vehicle}, contact "
-          f"{args.contact}, irregularity {args.irregularity}")
+          f"{float(settlement.centre):g} m, {args.speed_kmh:g} km/h, vehicle {args.vehicle}"
+          f"{cars}, contact {args.contact}, irregularity {args.irregularity}")
     print(f"  {'quantity':32s} {'contact failure':>16s} {'perfect contact':>16s}")
     fail, perf = summary["dynamic"]["contact_failure"], summary["dynamic"]["perfect_contact"]
-    for key in fail:
+    for key in DYNAMIC_KEYS:
         print(f"  {key:32s} {fail[key]:16.4g} {perf[key]:16.4g}")
+    for car in fail.get("cars", []):
+        print(f"  car {car['car']}: max wheel force {car['max_wheel_force_kN']:.4g} kN, max "
+              f"car-body acc. {car['max_carbody_acc_m_s2']:.3g} m/s^2 (centre), "
+              f"{car['max_carbody_acc_bogie_m_s2']:.3g} (over the bogies), contact failure")
     for key in leading["contact_failure"]:
         print(f"  {'leading wheel ' + key:32s} {leading['contact_failure'][key]:16.4g} "
               f"{leading['perfect_contact'][key]:16.4g}")
     print(f"wrote {out}/summary.json, leading_wheel.json, dynamic_contact_failure.npz, "
           "dynamic_perfect_contact.npz, fig10-fig14 PNGs")
-    return 0
+    return _report_results([("static contact iteration", static.result)]
+                           + [(f"{case}: initial state's contact iteration", r.result)
+                              for case, r in results.items()])
 
 
 def parse_grid(spec: str, option: str):
@@ -190,7 +256,7 @@ def _cmd_sweep(args) -> int:
 
     amplitudes = 1e-3 * parse_grid(args.amplitude_mm, "--amplitude-mm")
     wavelengths = parse_grid(args.wavelength_m, "--wavelength-m")
-    speeds = parse_grid(args.speed_kmh, "--speed-kmh") / 3.6
+    speeds = parse_grid(args.speed_kmh, "--speed-kmh") / KMH
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = sweep(amplitudes, wavelengths, speeds, centre=args.centre_m,
@@ -204,7 +270,7 @@ def _cmd_sweep(args) -> int:
 
     # edges: mm, kN, km/h, named in every column
     columns = {
-        "speed_kmh": lambda r: 3.6 * r["speed"], "wavelength_m": lambda r: r["wavelength"],
+        "speed_kmh": lambda r: KMH * r["speed"], "wavelength_m": lambda r: r["wavelength"],
         "amplitude_mm": lambda r: 1e3 * r["amplitude"],
     }
     convert = {"N": ("kN", 1e-3), "m": ("mm", 1e3), "m/s^2": ("m_s2", 1.0), "1": ("", 1.0)}
@@ -223,7 +289,8 @@ def _cmd_sweep(args) -> int:
              speed_m_s=result.speeds, limit_amplitude_m=amp, limit_status=status,
              duration_s=result.duration, **{f"{k}_SI": v for k, v in result.metrics.items()})
     for name in SWEEP_METRICS:
-        plot_sweep_metric(result, name, out / f"sweep_{name}.png")
+        if name != "result":
+            plot_sweep_metric(result, name, out / f"sweep_{name}.png")
     plot_limit_curves(result, amp, status, limits, out / "sweep_limits.png")
     print(f"{amplitudes.size * wavelengths.size * speeds.size} cases in {result.seconds:.1f} s; "
           f"limits: " + ", ".join(f"{k} <= {v:g}" for k, v in limits.items()))
@@ -231,18 +298,13 @@ def _cmd_sweep(args) -> int:
     for i, v in enumerate(speeds):
         for j, s in enumerate(wavelengths):
             note = {0: "", 1: " (no limit reached: >=)", -1: " (smallest amplitude fails: <=)"}
-            print(f"  {3.6 * v:10.4g} {s:13.4g} {1e3 * amp[i, j]:20.4g}{note[int(status[i, j])]}")
+            print(f"  {KMH * v:10.4g} {s:13.4g} {1e3 * amp[i, j]:20.4g}{note[int(status[i, j])]}")
     print(f"wrote {out}/sweep.csv, sweep.npz, sweep_*.png")
-    return 0
-
-
-# model resolution presets: (time step s, shortest rail and base modal wavelengths m)
-RESOLUTIONS = {
-    "paper": (1.0e-4, 1.25, 2.5),
-    # twice the step and half the modes: car-body acceleration within ~2 % of
-    # "paper" (measured on a 10 mm / 10 m settlement), about 10x faster
-    "coarse": (2.0e-4, 2.5, 5.0),
-}
+    codes = result.metrics["result"]
+    bad = [f"{1e3 * r['amplitude']:g} mm / {r['wavelength']:g} m / {KMH * r['speed']:g} km/h"
+           for r in result.rows() if r["result"] != 0]
+    return _report_results([(f"inner solves of {len(bad)} case(s) ({'; '.join(bad[:5])}"
+                             f"{' ...' if len(bad) > 5 else ''})", codes)] if bad else [])
 
 
 def _add_model_args(p):
@@ -250,19 +312,21 @@ def _add_model_args(p):
                    help="model resolution: paper (dt 1e-4 s, rail modes to 1.25 m) or coarse "
                         "(dt 2e-4 s, rail modes to 2.5 m; ~2%% off in car-body acceleration, "
                         "~10x faster)")
-    p.add_argument("--track-slabs", type=int, default=30,
-                   help="track length in slabs of 5 m, from x = 2.5 m (default 30: 150 m)")
+    default = Track()
+    p.add_argument("--track-slabs", type=int, default=default.n_slabs,
+                   help=f"track length in slabs of {default.slab_period:g} m, from x = "
+                        f"{default.x_start:g} m (default {default.n_slabs}: {default.length:g} m)")
     p.add_argument("--sensor-offset-m", type=float, default=0.0,
                    help="accelerometer position ahead of the car-body centre (m; default 0, "
                         "the centre; +8.75 is above the front bogie)")
 
 
 def _model(args):
-    from . import ModeCounts, Track
+    from . import Track
+    from .resolution import model_resolution
 
-    dt, rail_wl, base_wl = RESOLUTIONS[args.resolution]
     track = Track(n_slabs=args.track_slabs)
-    modes = ModeCounts.for_track(track, rail_wavelength=rail_wl, base_wavelength=base_wl)
+    modes, dt = model_resolution(track, args.resolution)
     return track, modes, dt
 
 
@@ -296,7 +360,7 @@ def _cmd_synth(args) -> int:
     irregularity = None
     if args.irregularity == "chinese-hsr":
         irregularity = sample_irregularity(key_irr, track.x_start, track.x_end)
-    record = synthesize(settlement, speed=args.speed_kmh / 3.6, key=key_noise, x0=args.x0_m,
+    record = synthesize(settlement, speed=args.speed_kmh / KMH, key=key_noise, x0=args.x0_m,
                         duration=args.duration_s, rate=args.rate_hz, noise=args.noise,
                         irregularity=irregularity, track=track, vehicle=_vehicle(args),
                         modes=modes, dt=dt, contact=contact_law(args.contact, args.smooth_width_mm * 1e-3),
@@ -337,20 +401,21 @@ def _cmd_fit(args) -> int:
     from .inverse import Experiment, fit
     from .profiles import CosineProfile, FreeProfile
     from .record import read_record
+    from .summary import write_fit
 
     kind, count = _parse_profile(args.profile)
     record = read_record(args.record)
     track, modes, dt = _model(args)
-    speed = None if args.speed_kmh is None else args.speed_kmh / 3.6
+    speed = None if args.speed_kmh is None else args.speed_kmh / KMH
     x0 = args.x0_m
     if record.position is None:
         assumed = []
         if speed is None:
-            speed = 300.0 / 3.6
-            assumed.append("300 km/h (--speed-kmh)")
+            speed = DEFAULT_SPEED
+            assumed.append(f"{KMH * DEFAULT_SPEED:g} km/h (--speed-kmh)")
         if x0 is None:
-            x0 = 32.5
-            assumed.append("x0 = 32.5 m (--x0-m)")
+            x0 = DEFAULT_X0
+            assumed.append(f"x0 = {DEFAULT_X0:g} m (--x0-m)")
         if assumed:
             # the fitted wavelength and centre scale with these: say so
             print(f"note: {record.source} has no position_m column; assuming "
@@ -372,7 +437,7 @@ def _cmd_fit(args) -> int:
     else:
         profile = CosineProfile(window, count=count, wavelength_range=waves)
     print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s, "
-          f"{3.6 * exp.speed:.4g} km/h, x0 = {exp.x0:.4g} m; fitting {args.profile} over "
+          f"{KMH * exp.speed:.4g} km/h, x0 = {exp.x0:.4g} m; fitting {args.profile} over "
           f"[{window[0]:.4g}, {window[1]:.4g}] m ({profile.n_params} parameters)")
     start = None
     if args.start is not None:
@@ -383,8 +448,7 @@ def _cmd_fit(args) -> int:
             start = start * np.tile(scale, start.size // scale.size)
     result = fit(exp, profile, start=start, max_iter=args.max_iter, adam_steps=args.adam_steps)
 
-    summary = write_fit(args.out, result, exp, profile=args.profile,
-                        resolution=args.resolution, vehicle=args.vehicle)
+    summary = write_fit(args.out, result, exp, resolution=args.resolution, vehicle=args.vehicle)
     for key in ("amplitude_mm", "wavelength_m", "centre_m"):
         vals, stds = np.atleast_1d(summary[key]), np.atleast_1d(summary[key + "_std"])
         shown = ", ".join(f"{v:.6g}" + ("" if s is None else f" ± {s:.2g}")
@@ -392,70 +456,11 @@ def _cmd_fit(args) -> int:
         print(f"  {key:14s} {shown}  (± 1 std, noise only)")
     extra = " profile.csv," if kind == "free" else ""
     print(f"wrote {args.out}/fit.json,{extra} fit_acceleration.png, fit_profile.png")
+    if not result.converged:
+        print(f"jaxtrack: error: the fit did not converge ({result.reason}); raise --max-iter "
+              "or start elsewhere (outputs written anyway)", file=sys.stderr)
+        return NOT_CONVERGED
     return 0
-
-
-def write_fit(out, result, exp, *, profile, resolution, vehicle="crh3"):
-    """fit.json (mm and m at this edge), profile.csv for a free profile, and the two PNGs."""
-    import csv
-
-    from .plotting import plot_fit_acceleration, plot_fit_profile
-
-    kind, count = _parse_profile(profile)
-    window = result.profile.window
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = {}
-    if kind == "free":
-        summary.update(_free_summary(result))
-        with open(out / "profile.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["x_m", "settlement_mm", "std_mm"])
-            for x, z, sd in zip(result.profile.nodes, result.params, result.std):
-                w.writerow([f"{x:.6g}", f"{1e3 * z:.6g}", f"{1e3 * sd:.6g}"])
-    else:
-        p, sd = result.params.reshape(count, 3), result.std.reshape(count, 3)
-        scale = np.array([1e3, 1.0, 1.0])
-        for j, key in enumerate(("amplitude_mm", "wavelength_m", "centre_m")):
-            vals = [_json_float(scale[j] * v) for v in p[:, j]]
-            stds = [_json_float(scale[j] * v) for v in sd[:, j]]
-            summary[key] = vals[0] if count == 1 else vals
-            summary[key + "_std"] = stds[0] if count == 1 else stds
-    summary.update(
-        loss=result.loss, data_loss=result.data_loss, residual_rms_m_s2=result.residual_rms,
-        iterations=result.iterations, converged=bool(result.converged), stop_reason=result.reason,
-        profile=profile, window_m=[float(window[0]), float(window[1])],
-        speed_kmh=3.6 * exp.speed, x0_m=exp.x0, sensor_offset_m=exp.sensor_offset,
-        band_hz=None if exp.band is None else list(exp.band), resolution=resolution,
-        vehicle=vehicle,
-        multi_starts=int(result.grid.shape[0]), seconds=result.seconds,
-    )
-    (out / "fit.json").write_text(json.dumps(summary, indent=2) + "\n")
-    plot_fit_acceleration(result, exp, out / "fit_acceleration.png")
-    plot_fit_profile(result, out / "fit_profile.png")
-    return summary
-
-
-def _json_float(v):
-    """None for what JSON cannot hold (an undetermined parameter's infinite std)."""
-    v = float(v)
-    return v if math.isfinite(v) else None
-
-
-def _free_summary(result):
-    """Cosine-like read-outs of a free-form profile: peak, where, and how long the dip."""
-    z, sd, x = result.params, result.std, result.profile.nodes
-    k = int(np.argmax(z))
-    above = z > 0.05 * z[k]
-    i, j = k, k
-    while i > 0 and above[i - 1]:
-        i -= 1
-    while j < len(z) - 1 and above[j + 1]:
-        j += 1
-    h = result.profile.h
-    return {"amplitude_mm": 1e3 * float(z[k]), "amplitude_mm_std": _json_float(1e3 * sd[k]),
-            "wavelength_m": float(x[j] - x[i] + 2 * h), "wavelength_m_std": None,
-            "centre_m": float(x[k]), "centre_m_std": None}
 
 
 def main(argv=None) -> int:
@@ -467,18 +472,24 @@ def main(argv=None) -> int:
     p.set_defaults(func=_cmd_static)
     p = sub.add_parser("run", help="the paper's example: static stage, then both dynamic cases")
     _add_settlement_args(p)
-    p.add_argument("--speed-kmh", type=float, default=300.0, help="train speed (km/h)")
+    p.add_argument("--speed-kmh", type=float, default=KMH * DEFAULT_SPEED, help="train speed (km/h)")
     p.add_argument("--irregularity", choices=("none", "chinese-hsr"), default="none",
                    help="random vertical irregularity (Chinese high-speed PSD); default none")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the irregularity sample")
     _add_vehicle_arg(p)
+    p.add_argument("--cars", type=int, default=1,
+                   help="a train of this many cars, coupled only through the track, their "
+                        "leading wheelsets 24.775 m apart (CRH3 car length); the track and "
+                        "the section move and lengthen to fit (default 1)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("sweep", help="grid of runs over amplitude x wavelength (x speed)")
     p.add_argument("--amplitude-mm", default="5:30:6", help="START:STOP:COUNT or a,b,c (mm)")
     p.add_argument("--wavelength-m", default="5:40:8", help="START:STOP:COUNT or a,b,c (m)")
-    p.add_argument("--speed-kmh", default="300", help="START:STOP:COUNT or a,b,c (km/h)")
-    p.add_argument("--centre-m", type=float, default=70.0, help="centre of the section (m)")
+    p.add_argument("--speed-kmh", default=f"{KMH * DEFAULT_SPEED:g}",
+                   help="START:STOP:COUNT or a,b,c (km/h)")
+    p.add_argument("--centre-m", type=float, default=_PAPER["centre"],
+                   help="centre of the section (m)")
     p.add_argument("--chunk-size", type=int, default=None, help="cases per vmap batch")
     p.add_argument("--max-carbody-acc", type=float, default=None,
                    help="limit on car-body acceleration on the floor over the bogies, "
@@ -489,20 +500,21 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("synth", help="a synthetic car-body acceleration record (twin experiments)")
-    p.add_argument("--amplitude-mm", default="10", help="settlement amplitude (mm); a comma "
-                   "list gives a sum of cosines")
-    p.add_argument("--wavelength-m", default="10", help="settlement wavelength (m), or a list")
-    p.add_argument("--centre-m", default="70", help="centre of the section (m), or a list")
+    p.add_argument("--amplitude-mm", default=f"{1e3 * _PAPER['amplitude']:g}",
+                   help="settlement amplitude (mm); a comma list gives a sum of cosines")
+    p.add_argument("--wavelength-m", default=f"{_PAPER['wavelength']:g}",
+                   help="settlement wavelength (m), or a list")
+    p.add_argument("--centre-m", default=f"{_PAPER['centre']:g}",
+                   help="centre of the section (m), or a list")
     p.add_argument("--contact", choices=("exact", "smooth"), default="exact",
                    help="subgrade contact law of the model that makes the record (default exact)")
-    p.add_argument("--smooth-width-mm", type=float, default=1e-3,
-                   help="width of the smooth contact law (mm)")
-    p.add_argument("--speed-kmh", type=float, default=300.0, help="train speed (km/h)")
-    p.add_argument("--x0-m", type=float, default=32.5,
+    _add_smooth_width_arg(p)
+    p.add_argument("--speed-kmh", type=float, default=KMH * DEFAULT_SPEED, help="train speed (km/h)")
+    p.add_argument("--x0-m", type=float, default=DEFAULT_X0,
                    help="leading wheelset position at the first sample (m)")
     p.add_argument("--duration-s", type=float, default=None,
                    help="record length (s; default: until the rear wheelset is 20 m past)")
-    p.add_argument("--rate-hz", type=float, default=500.0, help="sampling rate (Hz)")
+    p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE, help="sampling rate (Hz)")
     p.add_argument("--noise", type=float, default=0.0,
                    help="Gaussian noise, standard deviation as a fraction of the clean "
                         "signal's RMS (0.05 = 5 %%)")
@@ -519,28 +531,31 @@ def main(argv=None) -> int:
     p.add_argument("record", help="CSV with time_s, carbody_acc_m_s2 [, position_m]")
     p.add_argument("--profile", default="cosine", help="cosine, cosines:K or free")
     p.add_argument("--speed-kmh", type=float, default=None,
-                   help="train speed (km/h; default 300, or from position_m when present)")
+                   help=f"train speed (km/h; default {KMH * DEFAULT_SPEED:g}, or from "
+                        "position_m when present)")
     p.add_argument("--x0-m", type=float, default=None,
-                   help="leading wheelset position at the first sample (m; default 32.5, or "
-                        "from position_m)")
+                   help=f"leading wheelset position at the first sample (m; default "
+                        f"{DEFAULT_X0:g}, or from position_m)")
     p.add_argument("--window-m", default=None,
                    help="LO:HI (m), the stretch to fit; default: all of it that every wheelset "
                         "crosses during the record")
-    p.add_argument("--wavelength-range-m", default="3:40",
-                   help="LO:HI (m), allowed cosine wavelengths (default 3:40)")
-    p.add_argument("--node-spacing-m", type=float, default=1.0,
+    waves = "{:g}:{:g}".format(*DEFAULT_WAVELENGTH_RANGE)
+    p.add_argument("--wavelength-range-m", default=waves,
+                   help=f"LO:HI (m), allowed cosine wavelengths (default {waves})")
+    p.add_argument("--node-spacing-m", type=float, default=DEFAULT_NODE_SPACING,
                    help="free profile: node spacing (m)")
-    p.add_argument("--smoothness-m", type=float, default=100.0,
-                   help="free profile: curvature penalty weight (m; default 100)")
+    p.add_argument("--smoothness-m", type=float, default=DEFAULT_SMOOTHNESS,
+                   help=f"free profile: curvature penalty weight (m; default "
+                        f"{DEFAULT_SMOOTHNESS:g})")
     p.add_argument("--band-hz", default=None,
                    help="LO:HI (Hz): band-pass measured and model before comparing")
-    p.add_argument("--smooth-width-mm", type=float, default=1e-3,
-                   help="width of the smooth contact law used in the fit (mm)")
+    _add_smooth_width_arg(p)
     p.add_argument("--start", default=None,
                    help="start here instead of the multi-start grid: A_mm,S_m,C_m per cosine "
                         "(cosine profiles) or one value per node in mm (free)")
-    p.add_argument("--max-iter", type=int, default=100, help="L-BFGS iterations at most")
-    p.add_argument("--adam-steps", type=int, default=15, help="Adam warm-up steps")
+    p.add_argument("--max-iter", type=int, default=DEFAULT_MAX_ITER,
+                   help="L-BFGS iterations at most")
+    p.add_argument("--adam-steps", type=int, default=DEFAULT_ADAM_STEPS, help="Adam warm-up steps")
     _add_vehicle_arg(p)
     _add_model_args(p)
     p.add_argument("--out", required=True, help="output directory")

@@ -7,9 +7,11 @@ Vehicle: 10-DOF half car (Eq. 9), Hertz wheel-rail contact (Eqs. 15-16).
 Integrated with Zhai's explicit scheme from the static equilibrium of this
 very modal model, so undisturbed track starts without a transient.
 
-Two corrections to the paper's printed equations: the mortar force is slab
-minus base (Eq. 11 prints rail minus slab), and the elastic free-free modes
-carry no gravity load (Eq. 14's k > 2 term is zero analytically).
+One correction to the paper's printed equations: the mortar force is slab
+minus base (Eq. 11 prints rail minus slab). The elastic free-free modes carry
+no gravity load: Eq. 14's k > 2 slab term is identically zero at the
+free-free roots; and the rail and base loads are those of the mass-normalised
+modes, half Eq. 14's printed C_k.
 
 Per step the work is a few matrix products over modes (rail and base shape
 matrices applied to displacement and velocity together), elementwise spring
@@ -25,26 +27,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import _concrete, check_range, pytree_dataclass, static
-from .contact import Bilateral, ExactContact
+from ._pytree import _concrete, check_range, enforce, pytree_dataclass, static
+from .fixed_point import RESULTS, fixed_point
 from .integrator import zhai_integrate, zhai_stability_limit
 from .modal import ModeCounts, free_free_roots, free_free_shapes, sine_shapes
-from .settlement import UniformSettlement, as_settlement, check_on_track
+from .settlement import check_on_track
 from .static import _end_line, solve_static
-from .vehicle import (
-    Vehicle,
-    floor_arms,
-    vehicle_accelerations,
-    vehicle_mass_vector,
-    vehicle_static_state,
-    wheel_offsets,
-)
-from .wheelrail import Hertz
+from .vehicle import Vehicle
 
-__all__ = ["DynamicResult", "simulate", "DEFAULT_X0", "DEFAULT_DT", "check_time_step"]
+__all__ = ["DynamicResult", "simulate", "DEFAULT_X0", "DEFAULT_DT", "DEFAULT_SPEED",
+           "check_time_step"]
 
 DEFAULT_X0 = 32.5  # m, leading wheelset at t = 0: reaches x = 65 m at 0.39 s at 300 km/h
 DEFAULT_DT = 1.0e-4  # s, the paper's step
+DEFAULT_SPEED = 300.0 / 3.6  # m/s, the paper's 300 km/h
 FIELD_EVERY = 20  # steps between saved space-time fields (2 ms at the default step)
 CLEARANCE = 20.0  # m the last wheelset runs past the section by default
 
@@ -70,49 +66,45 @@ class DynamicResult:
     x_base: jnp.ndarray  # (M,) m
     subgrade_field: jnp.ndarray  # (nf, M) N
     static_wheel_load: jnp.ndarray  # N
+    result: jnp.ndarray  # RESULTS code of the initial state's contact iteration
+    scenario: object  # the Scenario that was run
     dt: float = static(DEFAULT_DT)
 
 
 def simulate(
-    track,
-    vehicle=None,
-    settlement=None,
+    scenario,
     *,
-    speed=300.0 / 3.6,
-    contact=None,
-    perfect_contact: bool = False,
-    irregularity=None,
-    hertz=None,
     modes=None,
     dt: float = DEFAULT_DT,
     duration: float | None = None,
-    x0: float = DEFAULT_X0,
     field_every: int = FIELD_EVERY,
     checkpoint: str | None = "step",
+    throw: bool = True,
 ) -> DynamicResult:
-    """Run the vehicle over the settled track at constant ``speed`` (m/s).
+    """Run ``scenario`` (a ``jaxtrack.Scenario``): its vehicle over its settled track.
 
-    ``perfect_contact=True`` is the paper's comparison: the subgrade is fully
-    and bilaterally supported with no settlement, and the settlement is added
-    to the rail irregularity instead (Eq. 16). ``duration`` (s) defaults to
-    until the last wheelset is 20 m past the section, at least 1.0 s.
-    In a plain call ``dt`` is checked against the stability limit of the
-    linearised model; under ``jit``/``grad`` the caller's values are traced
-    and the check is skipped (call ``check_time_step`` once instead).
-    ``checkpoint`` chooses the reverse-mode memory strategy (see
-    ``jaxtrack.integrator``); it does not change forward runs.
+    ``modes`` (``ModeCounts``; default ``ModeCounts.for_track``) and ``dt`` (s)
+    set the resolution; ``duration`` (s) defaults to until the last wheelset is
+    20 m past the section, at least 1.0 s; ``field_every`` steps between saved
+    space-time fields. For the paper's comparison case run
+    ``scenario.perfect_contact()``. In a plain call ``dt`` is checked against
+    the stability limit of the linearised model; under ``jit``/``grad`` the
+    caller's values are traced and the check is skipped (call
+    ``check_time_step`` once instead). ``checkpoint`` chooses the reverse-mode
+    memory strategy (see ``jaxtrack.integrator``); it does not change forward
+    runs. Parameters outside their ranges raise ``ValueError`` at once when
+    concrete and when the program runs when traced, unless ``throw=False``:
+    then ``result`` is ``RESULTS.invalid_input``. ``result`` also reports
+    whether the initial state's contact iteration converged.
     """
-    vehicle = Vehicle() if vehicle is None else vehicle
-    settlement = as_settlement(settlement)
-    contact = ExactContact() if contact is None else contact
-    hertz = Hertz.worn(float(vehicle.wheel_radius)) if hertz is None else hertz
+    track = scenario.track
     modes = ModeCounts.for_track(track) if modes is None else modes
-    check_on_track(settlement, track)
+    check_on_track(scenario.settlement, track)
     check_range("dt", dt, 0.0, lo_open=True, unit="s")
     check_range("field_every", field_every, 1)
-    n_steps = _n_steps(track, vehicle, settlement, speed, dt, duration, x0)
+    n_steps = _n_steps(scenario, dt, duration)
     n_blocks = -(-n_steps // field_every)
-    v, x_lead = _concrete(speed), _concrete(x0)
+    v, x_lead = _concrete(scenario.speed), _concrete(scenario.x0)
     if v is not None and x_lead is not None:
         # the run is padded to whole blocks; the padded steps must stay on the track too
         end = float(x_lead) + float(v) * dt * n_blocks * field_every
@@ -122,13 +114,15 @@ def simulate(
                 f"steps, and its last block would take the leading wheelset to x = {end:g} m > "
                 f"{track.x_end:g} m; duration must be <= "
                 f"{longest_run(track, float(x_lead), float(v), dt, field_every):.6g} s")
-    args = (track, vehicle, settlement, jnp.asarray(speed), contact, irregularity, hertz,
-            jnp.asarray(x0))
-    static_args = dict(modes=modes, perfect=bool(perfect_contact))
-    X0 = _initial_state(*args, **static_args)
-    if all(_concrete(leaf) is not None for leaf in jax.tree_util.tree_leaves(args)):
-        check_time_step(*args, **static_args, dt=float(dt), X0=X0)
-    return _run(*args, X0, **static_args, dt=float(dt), n_blocks=n_blocks,
+    scenario = scenario.replace(speed=jnp.asarray(scenario.speed), x0=jnp.asarray(scenario.x0),
+                                hertz=scenario.wheel_rail)
+    scenario, ok = enforce(scenario, throw=throw, also=lambda: check_range(
+        "speed", scenario.speed, 0.0, lo_open=True, unit="m/s"))
+    X0, init_result = _initial_state(scenario, modes=modes)
+    init_result = jnp.where(ok, init_result, RESULTS.invalid_input)
+    if all(_concrete(leaf) is not None for leaf in jax.tree_util.tree_leaves(scenario)):
+        check_time_step(scenario, modes=modes, dt=float(dt), X0=X0)
+    return _run(scenario, X0, init_result, modes=modes, dt=float(dt), n_blocks=n_blocks,
                 block=int(field_every), checkpoint=checkpoint)
 
 
@@ -144,12 +138,15 @@ def longest_run(track, x0, speed, dt, field_every=FIELD_EVERY):
     return (track.x_end - x0) / speed // block * block
 
 
-def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):
-    b, d = _concrete(vehicle.wheelbase), _concrete(vehicle.bogie_distance)
-    if b is None or d is None:  # traced geometry: the checks use the preset's
-        b, d = Vehicle().wheelbase, Vehicle().bogie_distance
-    offsets = np.array([0.0, -b, -d, -d - b], dtype=float)
-    v, x_lead = _concrete(speed), _concrete(x0)
+def _n_steps(scenario, dt, duration):
+    track, vehicle = scenario.track, scenario.vehicle
+    with jax.ensure_compile_time_eval():  # concrete inside a caller's jit when it can be
+        offsets = _concrete(vehicle.wheel_offsets())
+        if offsets is None:  # traced geometry: the checks use the preset's
+            offsets = np.asarray(Vehicle().wheel_offsets())
+    offsets = np.sort(np.asarray(offsets, dtype=float))[::-1]  # leading first, rear last
+    speed = scenario.speed
+    v, x_lead = _concrete(speed), _concrete(scenario.x0)
     check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
     if x_lead is not None and x_lead + offsets[-1] < track.x_start:
         raise ValueError(f"x0 must put every wheelset on the track: x0 >= "
@@ -157,7 +154,7 @@ def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):
     if duration is None:
         if v is None:
             raise ValueError("duration must be given when speed is traced (under jit/grad/vmap)")
-        section = getattr(settlement, "section", None)
+        section = scenario.section
         hi = float(section[1]) if section is not None else float(x_lead)
         duration = max(1.0, (hi + CLEARANCE - (float(x_lead) + offsets[-1])) / float(v))
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
@@ -171,44 +168,43 @@ def _n_steps(track, vehicle, settlement, speed, dt, duration, x0):
     return int(math.ceil(float(duration) / dt - 1e-9))
 
 
-@functools.partial(jax.jit, static_argnames=("modes", "dt", "perfect", "n_blocks", "block",
-                                             "checkpoint"))
-def _run(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, X0, *, modes, dt,
-         perfect, n_blocks, block, checkpoint):
-    model = _Model(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, modes,
-                   dt, perfect)
+@functools.partial(jax.jit, static_argnames=("modes", "dt", "n_blocks", "block", "checkpoint"))
+def _run(scenario, X0, init_result, *, modes, dt, n_blocks, block, checkpoint):
+    model = _Model(scenario, modes, dt)
     V0 = jnp.zeros_like(X0)
     _, outs, flds = zhai_integrate(model.accel, model.fields, X0, V0, dt=dt, n_blocks=n_blocks,
                                    block=block, checkpoint=checkpoint)
     nt = n_blocks * block
-    geo = track.geometry
-    series = _unpack_series(outs)
+    geo = scenario.track.geometry
+    series = _unpack_series(outs, scenario.vehicle)
     # a point at offset a (forward +) of the body centre moves by Z + a * beta
-    series["carbody_acc_bogie"] = (series["carbody_acc"][:, None]
-                                   + floor_arms(vehicle)[None, :]
-                                   * series["carbody_pitch_acc"][:, None])
+    series["carbody_acc_bogie"] = (series["carbody_acc"][..., None]
+                                   + scenario.vehicle.floor_arms()
+                                   * series["carbody_pitch_acc"][..., None])
     return DynamicResult(
         t=dt * jnp.arange(nt), **series,
         field_t=dt * block * jnp.arange(n_blocks), x_rail=jnp.asarray(geo.x_rail),
         rail_field=flds["rail"], fastener_field=flds["fastener"],
         x_base=jnp.asarray(geo.x_base), subgrade_field=flds["subgrade"],
-        static_wheel_load=model.static_wheel_load, dt=dt,
+        static_wheel_load=model.static_wheel_load, result=init_result, scenario=scenario, dt=dt,
     )
 
 
-# columns of the per-step output row: (name, width); width 0 means a scalar series
-_SERIES = (("wheel_x", 4), ("wheel_force", 4), ("carbody_acc", 0), ("carbody_pitch_acc", 0),
-           ("bogie_acc", 2), ("rail_under_wheel", 4), ("max_fastener_force", 0),
-           ("max_subgrade_force", 0))
+def _series_layout(vehicle):
+    """Columns of the per-step output row: (name, width, shape of one step's values)."""
+    nw, cars = vehicle.n_wheels, vehicle.n_cars
+    body = () if cars is None else (cars,)
+    return (("wheel_x", nw, (nw,)), ("wheel_force", nw, (nw,)),
+            ("carbody_acc", cars or 1, body), ("carbody_pitch_acc", cars or 1, body),
+            ("bogie_acc", 2 * (cars or 1), body + (2,)), ("rail_under_wheel", nw, (nw,)),
+            ("max_fastener_force", 1, ()), ("max_subgrade_force", 1, ()))
 
 
-def _unpack_series(rows):
+def _unpack_series(rows, vehicle):
     out, col = {}, 0
-    for name, width in _SERIES:
-        out[name] = rows[:, col:col + max(width, 1)]
-        if width == 0:
-            out[name] = out[name][:, 0]
-        col += max(width, 1)
+    for name, width, shape in _series_layout(vehicle):
+        out[name] = rows[:, col:col + width].reshape((rows.shape[0],) + shape)
+        col += width
     return out
 
 
@@ -221,16 +217,13 @@ def _as_slice(idx):
     return idx
 
 
-@functools.partial(jax.jit, static_argnames=("modes", "perfect"))
-def _initial_state(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *, modes,
-                   perfect):
+@functools.partial(jax.jit, static_argnames=("modes",))
+def _initial_state(scenario, *, modes):
     """The modal model's static equilibrium with the vehicle on it (the time step plays no part)."""
-    return _Model(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, modes,
-                  DEFAULT_DT, perfect).initial_state()
+    return _Model(scenario, modes, DEFAULT_DT).initial_state()
 
 
-def check_time_step(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, *,
-                    modes, dt, perfect, X0=None):
+def check_time_step(scenario, *, modes, dt, X0=None):
     """Refuse a ``dt`` past the integrator's stability limit for the linearised model.
 
     The highest frequency w_max of the model linearised at the initial state
@@ -238,10 +231,10 @@ def check_time_step(track, vehicle, settlement, speed, contact, irregularity, he
     the static wheel load) and that mode's damping ratio zeta give the limit
     w_max dt <= zhai_stability_limit(zeta) (2.0 undamped).
     """
-    args = (track, vehicle, settlement, speed, contact, irregularity, hertz, x0)
+    scenario = scenario.replace(hertz=scenario.wheel_rail)
     if X0 is None:
-        X0 = _initial_state(*args, modes=modes, perfect=perfect)
-    K, C, m = _linearised(*args, X0, modes=modes, perfect=perfect)
+        X0, _ = _initial_state(scenario, modes=modes)
+    K, C, m = _linearised(scenario, X0, modes=modes)
     K, C, m = np.asarray(K), np.asarray(C), np.asarray(m)
     s = 1.0 / np.sqrt(m)
     Ks = s[:, None] * K * s[None, :]
@@ -259,11 +252,9 @@ def check_time_step(track, vehicle, settlement, speed, contact, irregularity, he
     return w_max, zeta, limit / w_max
 
 
-@functools.partial(jax.jit, static_argnames=("modes", "perfect"))
-def _linearised(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, X0, *, modes,
-                perfect):
-    model = _Model(track, vehicle, settlement, speed, contact, irregularity, hertz, x0, modes,
-                   DEFAULT_DT, perfect)
+@functools.partial(jax.jit, static_argnames=("modes",))
+def _linearised(scenario, X0, *, modes):
+    model = _Model(scenario, modes, DEFAULT_DT)
     V0 = jnp.zeros_like(X0)
     m = model.mass_vector()
     KX = jax.jacfwd(lambda X: model.accel(X, V0, 0)[0])(X0)
@@ -274,12 +265,13 @@ def _linearised(track, vehicle, settlement, speed, contact, irregularity, hertz,
 class _Model:
     """Everything one step needs, built from the parameters inside a trace."""
 
-    def __init__(self, track, vehicle, settlement, speed, contact, irregularity, hertz, x0,
-                 modes, dt, perfect):
-        self.track, self.vehicle, self.hertz = track, vehicle, hertz
-        self.speed, self.dt, self.x0, self.perfect = speed, dt, x0, perfect
-        self.settlement, self.irregularity = settlement, irregularity
-        self.contact = Bilateral() if perfect else contact
+    def __init__(self, scenario, modes, dt):
+        track, vehicle = scenario.track, scenario.vehicle
+        self.track, self.vehicle, self.hertz = track, vehicle, scenario.wheel_rail
+        self.speed, self.dt, self.x0 = scenario.speed, dt, scenario.x0
+        settlement = self.settlement = scenario.settlement
+        self.irregularity = scenario.irregularity
+        self.contact = scenario.contact
         geo = self.geo = track.geometry
         L = track.length
         n, n2 = geo.x_slab.shape
@@ -321,21 +313,22 @@ class _Model:
         # only rigid translation feels gravity: the elastic modes integrate to zero
         self.grav_s = jnp.zeros(self.ns).at[0].set(g * jnp.sqrt(ms * ls))
 
-        self.line = _end_line(track, settlement) if not perfect else (lambda x: 0.0 * x)
+        self.line = _end_line(track, settlement)
         x_base = jnp.asarray(geo.x_base)
-        if perfect:
-            self.z0 = jnp.zeros(geo.x_base.size)
-        else:
-            self.z0 = settlement(x_base) - self.line(x_base)
-        self.offsets = wheel_offsets(vehicle)
-        # Eq. 9 is affine in (z, v, wheel forces): one (10, 24) product per step
-        # instead of some thirty scalar kernels, which cost a third of the step
-        zeros = (jnp.zeros(10), jnp.zeros(10), jnp.zeros(4))
-        veh = functools.partial(vehicle_accelerations, vehicle)
+        self.z0 = settlement(x_base) - self.line(x_base)
+        self.offsets = vehicle.wheel_offsets()
+        self.wheel_dofs = _as_slice(np.asarray(vehicle.wheel_dofs))
+        self.body_rows = np.concatenate([vehicle.carbody_dofs, vehicle.pitch_dofs,
+                                         vehicle.bogie_dofs])
+        # Eq. 9 is affine in (z, v, wheel forces): one (n_dof, 2 n_dof + n_wheels) product
+        # per step instead of some thirty scalar kernels, which cost a third of the step
+        zeros = (jnp.zeros(vehicle.n_dof), jnp.zeros(vehicle.n_dof), jnp.zeros(vehicle.n_wheels))
+        veh = vehicle.accelerations
         self.veh_gravity = veh(*zeros)
         self.veh_matrix = jnp.concatenate(jax.jacfwd(veh, argnums=(0, 1, 2))(*zeros), axis=1)
         self.static_wheel_load = vehicle.static_wheel_load
         self.n_track = self.nr + n * self.ns + self.nb
+        self.n_vehicle = vehicle.n_dof
 
     # --- layout of the state vector: rail modes, slab modes (n, ns), base modes, vehicle (10)
     def split(self, X):
@@ -344,18 +337,13 @@ class _Model:
         return X[:a], X[a:b].reshape(self.n, self.ns), X[b:c], X[c:]
 
     def mass_vector(self):
-        return jnp.concatenate([jnp.ones(self.n_track), vehicle_mass_vector(self.vehicle)])
+        return jnp.concatenate([jnp.ones(self.n_track), self.vehicle.mass_vector()])
 
     def wheel_x(self, n):
         return self.x0 + self.offsets + self.speed * (n * self.dt)
 
     def irregularity_at(self, x):
-        z = jnp.zeros_like(x)
-        if self.irregularity is not None:
-            z = z + self.irregularity(x)
-        if self.perfect:
-            z = z + self.settlement(x)
-        return z
+        return jnp.zeros_like(x) if self.irregularity is None else self.irregularity(x)
 
     def rail_shapes_at(self, x):
         return sine_shapes(x - self.geo.x_start, self.track.length, self.nr) * self.rail_norm
@@ -413,13 +401,13 @@ class _Model:
         xw = self.wheel_x(n)
         shapes = self.rail_shapes_at(xw)
         rail_w = shapes @ qr + self.line(xw)
-        delta = zv[6:10] - rail_w - self.irregularity_at(xw)
+        delta = zv[self.wheel_dofs] - rail_w - self.irregularity_at(xw)
         p = self.hertz.force(delta)
         A_track = self._track_accel(X, f1, f2, f3, shapes, p)
         A_veh = self.veh_gravity + self.veh_matrix @ jnp.concatenate([zv, vv, p])
         # one row per step, not one buffer per series: each stacked output is
         # its own kernel inside the scan (column layout: _SERIES)
-        out = jnp.concatenate([xw, p, A_veh[:1], A_veh[1:2], A_veh[jnp.array([2, 4])], rail_w,
+        out = jnp.concatenate([xw, p, A_veh[self.body_rows], rail_w,
                                jnp.max(f1)[None], jnp.max(f3)[None]])
         return jnp.concatenate([A_track, A_veh]), out
 
@@ -431,53 +419,46 @@ class _Model:
     # --- initial state: static equilibrium of this modal model under the vehicle
     def initial_state(self):
         xw = self.wheel_x(0)
-        p0 = jnp.full(4, self.static_wheel_load)
+        p0 = self.vehicle.static_wheel_loads()
         shapes = self.rail_shapes_at(xw)
-        # the flexibility solve supplies the contact set to start from
-        static_settlement = UniformSettlement(0.0) if self.perfect else self.settlement
-        flex = solve_static(self.track, static_settlement, contact=ExactContact() if self.perfect
-                            else self.contact, rail_loads_x=xw, rail_loads=p0)
+        # the flexibility solve supplies the contact set to start from; throw=False:
+        # simulate() has checked the parameters already
+        flex = solve_static(self.track, self.settlement, contact=self.contact, rail_loads_x=xw,
+                            rail_loads=p0, throw=False)
         g_start = jax.lax.stop_gradient(flex.z_base - flex.settlement)
-        q = self._modal_static(shapes, p0, g_start)
+        q, result = self._modal_static(shapes, p0, g_start)
         qr = q[:self.nr]
         seats = shapes @ qr + self.line(xw) + self.irregularity_at(xw) + self.hertz.compression(p0)
-        return jnp.concatenate([q, vehicle_static_state(self.vehicle, seats)])
+        return jnp.concatenate([q, self.vehicle.static_state(seats)]), result
 
     def _modal_static(self, wheel_shapes, p0, g_start, max_iter=50):
-        """Solve K q + Phi_b^T F3(q) = gravity + wheel loads on the modal track (V = 0)."""
+        """Solve K q + Phi_b^T F3(q) = gravity + wheel loads on the modal track (V = 0).
+
+        Returns the modal track state and the ``RESULTS`` code of the contact iteration.
+        """
         zero = jnp.zeros(self.n_track)
-        zeros_v = jnp.zeros(self.n_track + 10)
-        k3 = self.track.subgrade_stiffness
+        zeros_v = jnp.zeros(self.n_track + self.n_vehicle)
 
         def linear_part(q):  # everything but the subgrade springs
-            X = jnp.concatenate([q, jnp.zeros(10)])
+            X = jnp.concatenate([q, jnp.zeros(self.n_vehicle)])
             _, f1, f2, _ = self._track_forces(X, zeros_v)
             return self._track_accel(X, f1, f2, jnp.zeros_like(self.z0), wheel_shapes, p0)
 
         rhs0 = linear_part(zero)
         K = -jax.jacfwd(linear_part)(zero)  # the linear part is affine in q
         base = slice(self.nr + self.n * self.ns, self.n_track)
-        Phi_b = self.Phi_b
 
-        def step(g, K, rhs0, Phi_b, z0, k3, contact):
+        def step(g, params):
+            K, rhs0, Phi_b, z0, k3, contact = params
             h, r = contact.linearise(g)
             A = K.at[base, base].add(k3 * (Phi_b.T * h[None, :]) @ Phi_b)
             b = rhs0.at[base].add(k3 * Phi_b.T @ (h * z0 - r))
             q = jnp.linalg.solve(A, b)
-            return q, Phi_b @ q[base] - z0
+            return Phi_b @ q[base] - z0, q
 
-        frozen = jax.lax.stop_gradient((K, rhs0, Phi_b, self.z0, k3, self.contact))
+        def close(new, old):
+            return jnp.max(jnp.abs(new - old)) <= 1e-12 + 1e-9 * jnp.max(jnp.abs(new))
 
-        def cond(c):
-            return (~c[3]) & (c[2] < max_iter)
-
-        def body(c):
-            q, g, it, _ = c
-            q_new, g_new = step(g, *frozen)
-            done = jnp.max(jnp.abs(g_new - g)) <= 1e-12 + 1e-9 * jnp.max(jnp.abs(g_new))
-            return q_new, g_new, it + 1, done
-
-        q_init, g_init = step(g_start, *frozen)
-        _, g_star, _, _ = jax.lax.while_loop(cond, body, (q_init, g_init, 0, False))
-        q, _ = step(jax.lax.stop_gradient(g_star), K, rhs0, Phi_b, self.z0, k3, self.contact)
-        return q
+        params = (K, rhs0, self.Phi_b, self.z0, self.track.subgrade_stiffness, self.contact)
+        sol = fixed_point(step, g_start, params, close=close, max_iter=max_iter)
+        return sol.aux, sol.result

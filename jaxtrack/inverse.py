@@ -26,6 +26,7 @@ from .contact import ExactContact, SmoothContact
 from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, longest_run, run_length, simulate
 from .modal import ModeCounts
 from .record import Record
+from .scenario import Scenario
 from .settlement import check_on_track
 from .track import Track
 from .vehicle import Vehicle
@@ -33,6 +34,8 @@ from .vehicle import Vehicle
 __all__ = ["Experiment", "FitResult", "fit", "synthesize", "DEFAULT_RATE"]
 
 DEFAULT_RATE = 500.0  # Hz, a common sampling rate of car-body accelerometers
+DEFAULT_MAX_ITER = 100  # L-BFGS iterations at most
+DEFAULT_ADAM_STEPS = 15  # Adam warm-up steps before L-BFGS
 
 
 def _bandpass(y, rate, band):
@@ -72,6 +75,9 @@ class Experiment:
                     irregularity=None):
         track = Track() if track is None else track
         vehicle = Vehicle() if vehicle is None else vehicle
+        if not isinstance(vehicle, Vehicle):
+            raise ValueError("vehicle must be a single-car Vehicle: the record is one "
+                             f"accelerometer on one car body; got {type(vehicle).__name__}")
         speed, x0 = record.kinematics(speed, x0)
         check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
         check_range("sensor_offset", sensor_offset, -0.5 * float(vehicle.bogie_distance) - 5.0,
@@ -138,9 +144,9 @@ class Experiment:
                              f"wheelset crosses only [{lo:.4g}, {hi:.4g}] m during it")
 
     def _model(self, settlement):
-        r = simulate(self.track, self.vehicle, settlement, speed=self.speed, contact=self.contact,
-                     irregularity=self.irregularity, modes=self.modes, dt=self.dt,
-                     duration=self.duration, x0=self.x0)
+        r = simulate(Scenario(self.track, self.vehicle, settlement, speed=self.speed,
+                              contact=self.contact, irregularity=self.irregularity, x0=self.x0),
+                     modes=self.modes, dt=self.dt, duration=self.duration)
         acc = r.carbody_acc + self.sensor_offset * r.carbody_pitch_acc
         return jnp.interp(jnp.asarray(self.record.elapsed), r.t, acc)
 
@@ -230,8 +236,8 @@ def _loss_fn(exp, profile):
     return loss_p
 
 
-def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=15, adam_lr=0.05,
-        max_iter=100, gtol=1e-6, ftol=1e-5, patience=3, progress=print) -> FitResult:
+def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=DEFAULT_ADAM_STEPS,
+        adam_lr=0.05, max_iter=DEFAULT_MAX_ITER, gtol=1e-6, ftol=1e-5, patience=3, progress=print) -> FitResult:
     """Minimise the loss over ``profile``'s parameters; see the module docstring.
 
     ``start`` (physical p) skips the multi-start grid; ``grid`` replaces the

@@ -8,7 +8,7 @@ import numpy as np
 
 from ._pytree import check_range, pytree_dataclass, static
 
-__all__ = ["Irregularity", "chinese_hsr_psd", "sample_irregularity"]
+__all__ = ["Irregularity", "IrregularitySum", "chinese_hsr_psd", "sample_irregularity"]
 
 # Vertical profile of ballastless track, Chinese high-speed average PSD
 # (Zhai et al. 2015, as cited by the paper): S(f) = A / f^n, mm^2/(1/m), f in 1/m.
@@ -35,6 +35,17 @@ class Irregularity:
     def __call__(self, x):
         grid = self.x0 + self.dx * jnp.arange(jnp.shape(self.values)[-1])
         return jnp.interp(x, grid, self.values)
+
+
+@pytree_dataclass
+class IrregularitySum:
+    """The sum of several rail profiles (callables x -> z, m): for instance a random
+    irregularity and a settlement applied to the rail (``Scenario.perfect_contact``)."""
+
+    parts: tuple
+
+    def __call__(self, x):
+        return sum(p(x) for p in self.parts)
 
 
 def sample_irregularity(key, x_start, x_end, *, dx=0.025, wavelengths=(2.0, 200.0),

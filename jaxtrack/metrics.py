@@ -35,7 +35,7 @@ __all__ = [
     "unloading_rate",
     "rms_carbody_acc",
     "peak_subgrade_force",
-    "smooth_unsupported_length",
+    "unsupported_length",
     "FORCE_SCALE",
     "ACC_SCALE",
     "RATE_SCALE",
@@ -64,12 +64,14 @@ POINTS = ("centre", "bogie")
 
 
 def carbody_series(result, point="centre", band=None):
-    """Car-body vertical acceleration (m/s^2): (nt, 1) at the centre or (nt, 2) over the
-    front and rear bogie, band-passed to ``band`` when given."""
+    """Car-body vertical acceleration (m/s^2), time first: (nt, cars) at the centre or
+    (nt, 2 cars) over the front and rear bogie of each car, band-passed to ``band`` when
+    given (cars = 1 for a single vehicle)."""
+    nt = result.t.shape[-1]
     if point == "centre":
-        a = result.carbody_acc[:, None]
+        a = result.carbody_acc.reshape(nt, -1)
     elif point == "bogie":
-        a = result.carbody_acc_bogie
+        a = result.carbody_acc_bogie.reshape(nt, -1)
     else:
         raise ValueError(f"point must be one of {', '.join(POINTS)}; got {point!r}")
     return a if band is None else ride.band_pass(a, result.dt, band)
@@ -107,16 +109,17 @@ def peak_subgrade_force(result, smooth=False, scale=FORCE_SCALE):
     return _peak(result.max_subgrade_force, smooth, scale)
 
 
-def smooth_unsupported_length(static_result, track, width, window=None):
-    """Length (m) of subgrade without contact, each node counting sigmoid(-g / width) of its
-    tributary length; ``window = (lo, hi)`` restricts it to that stretch of track.
-
-    Tends to the node count of the exact contact set times the grid spacing as
-    ``width`` goes to 0, and is smooth in every parameter for width > 0.
+def unsupported_length(static_result, window=None, width=None):
+    """Length (m) of subgrade without contact over the nodes in ``window = (lo, hi)`` (m,
+    inclusive; all when None): each node counts its tributary length, wholly when the base
+    does not press on the subgrade (``Z_b - Z_0 <= 0``), or by ``sigmoid(-(Z_b - Z_0) /
+    width)`` when ``width`` (m) is given, which is smooth in every parameter and tends to
+    the exact count as the width goes to 0. (The summaries' ``centre_unsupported_length_m``
+    is another read-out: the contiguous region around the centre, its ends interpolated.)
     """
     g = static_result.z_base - static_result.settlement
-    free = jax.nn.sigmoid(-g / width)
+    free = (g <= 0).astype(g.dtype) if width is None else jax.nn.sigmoid(-g / width)
     if window is not None:
         x = static_result.x_base
         free = jnp.where((x >= window[0]) & (x <= window[1]), free, 0.0)
-    return track.grid_spacing * jnp.sum(free)
+    return static_result.track.grid_spacing * jnp.sum(free)

@@ -26,22 +26,23 @@ def _unsupported_spans(x, contact):
     return spans
 
 
-def _window(settlement, track, margin=15.0):
-    section = getattr(settlement, "section", None)
+def _window(result: StaticResult, margin=15.0):
+    track = result.track
+    section = getattr(result.settlement_profile, "section", None)
     if section is None:
         return track.x_start, track.x_end
     return float(section[0]) - margin, float(section[1]) + margin
 
 
-def plot_static_deflections(result: StaticResult, track, settlement, path):
+def plot_static_deflections(result: StaticResult, path):
     """Fig. 10: rail, slab and base deflection and the settled subgrade; voids shaded."""
-    lo, hi = _window(settlement, track)
+    lo, hi = _window(result)
     x = np.linspace(lo, hi, 1201)
     xb = np.asarray(result.x_base)
     sel = (xb >= lo) & (xb <= hi)
     fig, (ax, axz) = plt.subplots(2, 1, figsize=(8, 6.5), height_ratios=[2, 1])
     for a, zoom in ((ax, False), (axz, True)):
-        a.plot(x, 1e3 * np.asarray(rail_deflection_at(result, track, settlement, x)), label="rail")
+        a.plot(x, 1e3 * np.asarray(rail_deflection_at(result, x)), label="rail")
         label = "slab"
         for xs, zs in zip(np.asarray(result.x_slab), np.asarray(result.z_slab)):
             if xs[-1] >= lo and xs[0] <= hi:
@@ -69,9 +70,9 @@ def plot_static_deflections(result: StaticResult, track, settlement, path):
     plt.close(fig)
 
 
-def plot_static_forces(result: StaticResult, track, settlement, path):
+def plot_static_forces(result: StaticResult, path):
     """Fig. 11: fastener (rail-slab) and subgrade (track-subgrade) spring forces."""
-    lo, hi = _window(settlement, track)
+    lo, hi = _window(result)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     xr, xb = np.asarray(result.x_rail), np.asarray(result.x_base)
     a1.plot(xr, 1e-3 * np.asarray(result.fastener_force), ".-", ms=3)
@@ -97,8 +98,11 @@ def plot_vehicle_response(failure, perfect, path):
     for r, label, style in ((failure, "contact failure", "-"), (perfect, "perfect contact", "--")):
         t = np.asarray(r.t)
         a1.plot(t, 1e-3 * np.asarray(r.wheel_force)[:, 0], style, lw=1, label=label)
-        a2.plot(t, np.asarray(r.carbody_acc), style, lw=1, label=label)
-        a3.plot(t, np.asarray(r.carbody_acc_bogie)[:, 0], style, lw=1, label=label)
+        # the leading car of a train
+        a2.plot(t, np.asarray(r.carbody_acc).reshape(t.size, -1)[:, 0], style, lw=1,
+                label=label)
+        a3.plot(t, np.asarray(r.carbody_acc_bogie).reshape(t.size, -1, 2)[:, 0, 0], style, lw=1,
+                label=label)
     a1.set_ylabel("leading wheel-rail force (kN)")
     a2.set_ylabel("car-body acc., centre\n(m/s², down +)")
     a3.set_ylabel("car-body acc., floor over\nfront bogie (m/s², down +)")

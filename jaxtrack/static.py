@@ -14,12 +14,10 @@ moment equilibrium as equations (Eqs. 3-4 leave the two end-node equations
 implicit), and everything above the base is condensed onto the base nodes
 once, so that each contact iteration solves an M x M system only.
 
-Differentiation: the loop runs on stop-gradient values; the converged state
-then takes one Newton step with the live parameters. At a root the derivative
-of that step is exactly the implicit-function-theorem derivative
-``-J^{-1} dR/dtheta`` (the step's other term is multiplied by the residual,
-which is zero), so gradients are exact and cost one extra linear solve,
-independent of the number of iterations.
+Differentiation: implicit, through ``jaxtrack.fixed_point`` (the loop on
+stop-gradient values, then one live Newton step at the converged state), so
+gradients are exact and cost one extra linear solve, independent of the
+number of iterations.
 """
 
 from __future__ import annotations
@@ -30,8 +28,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import check_finite, check_range, pytree_dataclass, static
+from ._pytree import check_finite, check_range, enforce, pytree_dataclass, static
 from .contact import ExactContact
+from .fixed_point import RESULTS, fixed_point
 from .influence import chord_flexibility, simply_supported_point, simply_supported_uniform
 from .settlement import as_settlement, check_on_track
 from .track import Track
@@ -61,6 +60,9 @@ class StaticResult:
     iterations: jnp.ndarray  # contact iterations (linear solves) until convergence
     converged: jnp.ndarray  # bool
     cycling: jnp.ndarray  # bool: the contact set alternated between two states
+    result: jnp.ndarray  # a fixed_point.RESULTS code (invalid_input only with throw=False)
+    track: Track  # what was solved: the read-outs and plots take the result alone
+    settlement_profile: object  # the settlement profile (``settlement`` is its nodal values)
     max_iter: int = static(100)
 
 
@@ -73,6 +75,7 @@ def solve_static(
     rail_loads=None,
     max_iter: int = 100,
     tol: float = 1e-10,
+    throw: bool = True,
 ) -> StaticResult:
     """Settle ``track`` onto ``settlement`` (a profile from ``jaxtrack.settlement``).
 
@@ -81,6 +84,11 @@ def solve_static(
     act on the rail at ``rail_loads_x`` (m). Convergence: the base deflection
     changes by at most ``tol`` (m) in one iteration; for the exact law that
     means the contact set repeated. Works under ``jit``, ``vmap`` and ``grad``.
+
+    Parameters outside their ranges raise ``ValueError`` at once when concrete;
+    traced (under ``jit``/``vmap``) they raise when the program runs, unless
+    ``throw=False``, which returns ``result == RESULTS.invalid_input`` instead.
+    Non-convergence never raises: see ``result``, ``converged`` and ``cycling``.
     """
     contact = ExactContact() if contact is None else contact
     settlement = as_settlement(settlement)
@@ -99,12 +107,13 @@ def solve_static(
             f"rail_loads_x and rail_loads must have the same shape; "
             f"got {jnp.shape(rail_loads_x)} and {jnp.shape(rail_loads)}"
         )
+    track, settlement, contact, ok = enforce(track, settlement, contact, throw=throw)
     return _solve(track, settlement, contact, jnp.asarray(rail_loads_x), jnp.asarray(rail_loads),
-                  max_iter, tol)
+                  ok, max_iter, tol)
 
 
 @functools.partial(jax.jit, static_argnames=("max_iter",))
-def _solve(track, settlement, contact, load_x, load_p, max_iter, tol):
+def _solve(track, settlement, contact, load_x, load_p, ok, max_iter, tol):
     geo = track.geometry
     x_base = jnp.asarray(geo.x_base)
     # Solve relative to the line through the settled track ends, where the
@@ -115,35 +124,23 @@ def _solve(track, settlement, contact, load_x, load_p, max_iter, tol):
     k3 = track.subgrade_stiffness
     S0, c0, W3, back = _condensed(track, load_x, load_p)
 
-    def step(z_b, S0, c0, W3, k3, z0, contact):
+    def step(z_b, params):
+        S0, c0, W3, k3, z0, contact = params
         h, r = contact.linearise(z_b - z0)
         A = S0 + k3 * W3 * h[None, :]
-        return jnp.linalg.solve(A, c0 + k3 * (W3 @ (h * z0 - r)))
+        return jnp.linalg.solve(A, c0 + k3 * (W3 @ (h * z0 - r))), None
 
-    frozen = jax.lax.stop_gradient((S0, c0, W3, k3, z0, contact))
-
-    # carry: (z_b, z_b one iteration earlier, iteration count, done, cycling)
-    def cond(carry):
-        _, _, it, done, _ = carry
-        return (~done) & (it < max_iter)
-
-    def body(carry):
-        z, z_prev, it, _, _ = carry
-        z_new = step(z, *frozen)
-        change = jnp.max(jnp.abs(z_new - z))
-        converged = change <= tol
-        cycling = (~converged) & (it > 1) & (jnp.max(jnp.abs(z_new - z_prev)) <= tol)
-        return z_new, z, it + 1, converged | cycling, cycling
-
-    # full contact to begin with (paper Sec. 3.1.4, step i): a state far on the compressed side
-    z_init = z0 + 1.0
-    init = (z_init, z_init, jnp.asarray(0), jnp.asarray(False), jnp.asarray(False))
-    z_star, _, iterations, done, cycling = jax.lax.while_loop(cond, body, init)
-    converged = done & ~cycling
-
-    z_b = step(jax.lax.stop_gradient(z_star), S0, c0, W3, k3, z0, contact)
-    return _result(track, contact, load_x, load_p, z_b, z0, back, line,
-                   iterations, converged, cycling, max_iter)
+    # full contact to begin with (paper Sec. 3.1.4, step i): a state far on the compressed
+    # side; the exact law's contact set can alternate between two states, which ends the loop
+    sol = fixed_point(step, z0 + 1.0, (S0, c0, W3, k3, z0, contact),
+                      close=lambda a, b: jnp.max(jnp.abs(a - b)) <= tol, max_iter=max_iter,
+                      detect_cycles=True)
+    z_b, iterations = sol.x, sol.iterations
+    result = jnp.where(ok, sol.result, RESULTS.invalid_input)
+    converged = result == RESULTS.successful
+    cycling = sol.result == RESULTS.cycling
+    return _result(track, settlement, contact, load_x, load_p, z_b, z0, back, line,
+                   iterations, converged, cycling, result, max_iter)
 
 
 def _end_line(track, settlement):
@@ -225,8 +222,8 @@ def _condensed(track, load_x, load_p):
     return S0, c0, W3, back
 
 
-def _result(track, contact, load_x, load_p, z_b, z0, back, line, iterations, converged,
-            cycling, max_iter):
+def _result(track, settlement, contact, load_x, load_p, z_b, z0, back, line, iterations,
+            converged, cycling, result, max_iter):
     """Forces from the solution relative to the end line, then the line added back."""
     geo = track.geometry
     z_r, z_s, _ = back(z_b)
@@ -243,7 +240,8 @@ def _result(track, contact, load_x, load_p, z_b, z0, back, line, iterations, con
         fastener_force=f1, mortar_force=f2, subgrade_force=f3,
         end_reactions=_end_reactions(track, f1, f2, f3, load_x, load_p),
         rail_loads_x=load_x, rail_loads=load_p,
-        iterations=iterations, converged=converged, cycling=cycling, max_iter=max_iter,
+        iterations=iterations, converged=converged, cycling=cycling, result=result,
+        track=track, settlement_profile=settlement, max_iter=max_iter,
     )
 
 
@@ -265,8 +263,9 @@ def _end_reactions(track, f1, f2, f3, load_x, load_p):
     return jnp.stack([rail_l, rail_r, base_l, base_r])
 
 
-def rail_deflection_at(result: StaticResult, track: Track, settlement, x):
-    """Rail deflection (m) at any positions ``x`` from the fastener forces (Eq. 1)."""
+def rail_deflection_at(result: StaticResult, x):
+    """Rail deflection (m) at any positions ``x`` (m) from the fastener forces (Eq. 1)."""
+    track, settlement = result.track, result.settlement_profile
     geo = track.geometry
     L, EI = track.length, track.rail_EI
     s = jnp.asarray(x) - geo.x_start
@@ -274,11 +273,12 @@ def rail_deflection_at(result: StaticResult, track: Track, settlement, x):
     w = -simply_supported_point(s[..., None], xr, L, EI) @ result.fastener_force
     w += simply_supported_point(s[..., None], result.rail_loads_x - geo.x_start, L, EI) @ result.rail_loads
     w += track.rail_weight * simply_supported_uniform(s, L, EI)
-    return w + _end_line(track, as_settlement(settlement))(jnp.asarray(x))
+    return w + _end_line(track, settlement)(jnp.asarray(x))
 
 
-def base_deflection_at(result: StaticResult, track: Track, settlement, x):
-    """Base deflection (m) at any positions ``x`` from the mortar and subgrade forces (Eq. 5)."""
+def base_deflection_at(result: StaticResult, x):
+    """Base deflection (m) at any positions ``x`` (m) from the mortar and subgrade forces (Eq. 5)."""
+    track, settlement = result.track, result.settlement_profile
     geo = track.geometry
     L, EI = track.length, track.base_EI
     s = jnp.asarray(x) - geo.x_start
@@ -287,6 +287,6 @@ def base_deflection_at(result: StaticResult, track: Track, settlement, x):
     down -= result.subgrade_force
     w = simply_supported_point(s[..., None], xb, L, EI) @ down
     w += track.base_mass * track.g * simply_supported_uniform(s, L, EI)
-    return w + _end_line(track, as_settlement(settlement))(jnp.asarray(x))
+    return w + _end_line(track, settlement)(jnp.asarray(x))
 
 

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import metrics
 from .static import StaticResult, rail_deflection_at
 from .track import Track
 
-__all__ = ["unsupported_length", "far_field_mask", "static_summary", "dynamic_summary",
-           "leading_wheel_summary", "STATIC_KEYS", "DYNAMIC_KEYS", "RIDE_KEYS"]
+__all__ = ["centre_unsupported_length", "far_field_mask", "static_summary", "dynamic_summary",
+           "leading_wheel_summary", "car_summaries", "fit_summary", "write_fit", "profile_name", "STATIC_KEYS",
+           "DYNAMIC_KEYS", "RIDE_KEYS"]
 
 STATIC_KEYS = (
     "rail_centre_deflection_mm",
@@ -29,7 +32,7 @@ STATIC_KEYS = (
 FAR_DISTANCE = 20.0  # m
 
 
-def unsupported_length(result: StaticResult, x_centre: float) -> float:
+def centre_unsupported_length(result: StaticResult, x_centre: float) -> float:
     """Length (m) of the unsupported region that contains ``x_centre``.
 
     Its ends are the zero crossings of ``Z_b - Z_0``, interpolated linearly
@@ -80,9 +83,10 @@ def far_field_mask(track: Track, x, section) -> np.ndarray:
     return keep
 
 
-def static_summary(result: StaticResult, track: Track, settlement) -> dict:
+def static_summary(result: StaticResult) -> dict:
     """The numbers of ``static.json`` (mm, kN, m; forces compression positive)."""
-    section = getattr(settlement, "section", None)
+    track = result.track
+    section = getattr(result.settlement_profile, "section", None)
     if section is not None:
         centre = float(0.5 * (section[0] + section[1]))
     else:
@@ -94,11 +98,11 @@ def static_summary(result: StaticResult, track: Track, settlement) -> dict:
     f1 = np.asarray(result.fastener_force)
     f3 = np.asarray(result.subgrade_force)
     out = {
-        "rail_centre_deflection_mm": float(rail_deflection_at(result, track, settlement, centre)) * 1e3,
+        "rail_centre_deflection_mm": float(rail_deflection_at(result, centre)) * 1e3,
         "slab_centre_deflection_mm": float(result.z_slab[i_slab]) * 1e3,
         "base_centre_deflection_mm": float(result.z_base[i_base]) * 1e3,
         "max_gap_mm": float(np.max(result.gap)) * 1e3,
-        "centre_unsupported_length_m": unsupported_length(result, centre),
+        "centre_unsupported_length_m": centre_unsupported_length(result, centre),
         "far_fastener_force_kN": float(np.mean(f1[far_field_mask(track, np.asarray(result.x_rail), section)])) * 1e-3,
         "far_subgrade_force_kN": float(np.mean(f3[far_field_mask(track, x_base, section)])) * 1e-3,
         "max_fastener_force_kN": float(np.max(f1)) * 1e-3,
@@ -135,7 +139,7 @@ def dynamic_summary(result, ride: bool = False) -> dict:
     rail = max(float(np.max(result.rail_under_wheel)), float(np.max(result.rail_field)))
     lead = np.asarray(result.wheel_force)[:, 0]
     out = {
-        "static_wheel_load_kN": float(result.static_wheel_load) * 1e-3,
+        "static_wheel_load_kN": float(np.max(result.static_wheel_load)) * 1e-3,
         "max_wheel_force_kN": float(np.max(result.wheel_force)) * 1e-3,
         "min_wheel_force_kN": float(np.min(result.wheel_force)) * 1e-3,
         "leading_max_wheel_force_kN": float(np.max(lead)) * 1e-3,
@@ -152,13 +156,29 @@ def dynamic_summary(result, ride: bool = False) -> dict:
     return out
 
 
-def leading_wheel_summary(result, section) -> dict:
+def car_summaries(result) -> list:
+    """Per car of a train (leading car first): its wheels' extreme forces and its car-body
+    accelerations (kN, m/s^2, unfiltered maxima of the absolute value)."""
+    cars = result.scenario.vehicle.n_cars or 1
+    p = np.asarray(result.wheel_force).reshape(-1, cars, 4)
+    centre = np.asarray(result.carbody_acc).reshape(-1, cars)
+    bogie = np.asarray(result.carbody_acc_bogie).reshape(-1, cars, 2)
+    return [{"car": k + 1,
+             "max_wheel_force_kN": float(p[:, k].max()) * 1e-3,
+             "min_wheel_force_kN": float(p[:, k].min()) * 1e-3,
+             "max_carbody_acc_m_s2": float(np.abs(centre[:, k]).max()),
+             "max_carbody_acc_bogie_m_s2": float(np.abs(bogie[:, k]).max())}
+            for k in range(cars)]
+
+
+def leading_wheel_summary(result) -> dict:
     """What the paper reads off its Fig. 12(a) and 13, for the leading wheelset (kN, mm)."""
+    section = result.scenario.section
     x = np.asarray(result.wheel_x)[:, 0]
     p = np.asarray(result.wheel_force)[:, 0]
     z = np.asarray(result.rail_under_wheel)[:, 0]
     lo, hi = (float(v) for v in section)
-    p0 = float(result.static_wheel_load)
+    p0 = float(np.ravel(result.static_wheel_load)[0])
     near = (x > lo - 2.0) & (x < hi + 2.0)
     centre = 0.5 * (lo + hi)
     return {
@@ -167,3 +187,86 @@ def leading_wheel_summary(result, section) -> dict:
         "rail_before_section_mm": float(z[np.argmin(np.abs(x - (lo - 10.0)))]) * 1e3,
         "rail_at_centre_mm": float(z[np.argmin(np.abs(x - centre))]) * 1e3,
     }
+
+
+def profile_name(profile) -> str:
+    """The CLI's name of a fit profile: ``cosine``, ``cosines:K`` or ``free``."""
+    from .profiles import FreeProfile
+
+    if isinstance(profile, FreeProfile):
+        return "free"
+    return "cosine" if profile.count == 1 else f"cosines:{profile.count}"
+
+
+def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
+    """The numbers of ``fit.json``: mm and m; an undetermined standard deviation is None."""
+    from .profiles import FreeProfile
+
+    window = result.profile.window
+    summary = {}
+    if isinstance(result.profile, FreeProfile):
+        summary.update(_free_summary(result))
+    else:
+        count = result.profile.count
+        p, sd = result.params.reshape(count, 3), result.std.reshape(count, 3)
+        scale = np.array([1e3, 1.0, 1.0])
+        for j, key in enumerate(("amplitude_mm", "wavelength_m", "centre_m")):
+            vals = [_json_float(scale[j] * v) for v in p[:, j]]
+            stds = [_json_float(scale[j] * v) for v in sd[:, j]]
+            summary[key] = vals[0] if count == 1 else vals
+            summary[key + "_std"] = stds[0] if count == 1 else stds
+    summary.update(
+        loss=result.loss, data_loss=result.data_loss, residual_rms_m_s2=result.residual_rms,
+        iterations=result.iterations, converged=bool(result.converged), stop_reason=result.reason,
+        profile=profile_name(result.profile), window_m=[float(window[0]), float(window[1])],
+        speed_kmh=3.6 * exp.speed, x0_m=exp.x0, sensor_offset_m=exp.sensor_offset,
+        band_hz=None if exp.band is None else list(exp.band), resolution=resolution,
+        vehicle=vehicle, multi_starts=int(result.grid.shape[0]), seconds=result.seconds,
+    )
+    return summary
+
+
+def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
+    """Write fit.json, profile.csv (free profiles) and the two PNGs into ``out``; the summary."""
+    import csv
+    import json
+    import pathlib
+
+    from .plotting import plot_fit_acceleration, plot_fit_profile
+    from .profiles import FreeProfile
+
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = fit_summary(result, exp, resolution=resolution, vehicle=vehicle)
+    if isinstance(result.profile, FreeProfile):
+        with open(out / "profile.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["x_m", "settlement_mm", "std_mm"])
+            for x, z, sd in zip(result.profile.nodes, result.params, result.std):
+                w.writerow([f"{x:.6g}", f"{1e3 * z:.6g}", f"{1e3 * sd:.6g}"])
+    (out / "fit.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot_fit_acceleration(result, exp, out / "fit_acceleration.png")
+    plot_fit_profile(result, out / "fit_profile.png")
+    return summary
+
+
+def _json_float(v):
+    """None for what JSON cannot hold (an undetermined parameter's infinite std)."""
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _free_summary(result):
+    """Cosine-like read-outs of a free-form profile: peak, where, and how long the dip."""
+    z, sd, x = result.params, result.std, result.profile.nodes
+    k = int(np.argmax(z))
+    above = z > 0.05 * z[k]
+    i, j = k, k
+    while i > 0 and above[i - 1]:
+        i -= 1
+    while j < len(z) - 1 and above[j + 1]:
+        j += 1
+    h = result.profile.h
+    return {"amplitude_mm": 1e3 * float(z[k]), "amplitude_mm_std": _json_float(1e3 * sd[k]),
+            "wavelength_m": float(x[j] - x[i] + 2 * h), "wavelength_m_std": None,
+            "centre_m": float(x[k]), "centre_m_std": None}

@@ -23,13 +23,22 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._pytree import check_range
 from .contact import ExactContact
-from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, check_time_step, run_length, simulate
-from .metrics import unloading_rate
+from .dynamics import (
+    CLEARANCE,
+    DEFAULT_DT,
+    DEFAULT_SPEED,
+    DEFAULT_X0,
+    check_time_step,
+    run_length,
+    simulate,
+)
+from .metrics import unloading_rate, unsupported_length
 from .modal import ModeCounts
+from .scenario import Scenario
 from .settlement import CosineSettlement, check_on_track
 from .static import solve_static
 from .track import Track
-from .vehicle import Vehicle, wheel_offsets
+from .vehicle import Vehicle
 from .wheelrail import Hertz
 
 __all__ = ["SweepResult", "sweep", "settlement_limits", "SWEEP_METRICS", "DEFAULT_LIMITS",
@@ -46,6 +55,7 @@ SWEEP_METRICS = {
     "max_subgrade_force": "N",
     "static_max_gap": "m",
     "static_unsupported_length": "m",
+    "result": "1",  # worst fixed_point.RESULTS code of the case's inner solves (0: all converged)
 }
 
 # Limits commonly applied to high-speed lines in Chinese practice (override as needed):
@@ -84,7 +94,7 @@ class SweepResult:
 def sweep(
     amplitudes,
     wavelengths,
-    speeds=(300.0 / 3.6,),
+    speeds=(DEFAULT_SPEED,),
     *,
     track: Track | None = None,
     vehicle: Vehicle | None = None,
@@ -114,7 +124,7 @@ def sweep(
     contact = ExactContact() if contact is None else contact
     modes = ModeCounts.for_track(track) if modes is None else modes
     hertz = Hertz.worn(float(vehicle.wheel_radius))
-    offsets = np.asarray(wheel_offsets(vehicle))
+    offsets = np.asarray(vehicle.wheel_offsets())
     if duration is None:
         section_end = centre + 0.5 * wavelengths.max()
         duration = max(1.0, (section_end + CLEARANCE - (x0 + offsets[-1])) / speeds.min())
@@ -126,10 +136,10 @@ def sweep(
     if end > track.x_end:
         raise ValueError(f"duration: at {speeds.max() * 3.6:g} km/h the leading wheelset would "
                          f"leave the track (x = {end:g} m > {track.x_end:g} m)")
-    check_time_step(track, vehicle, CosineSettlement(float(amplitudes.max()),
-                                                     float(wavelengths.min()), centre),
-                    jnp.asarray(speeds.max()), contact, None, hertz, jnp.asarray(x0),
-                    modes=modes, dt=float(dt), perfect=False)
+    check_time_step(Scenario(track, vehicle, CosineSettlement(float(amplitudes.max()),
+                                                              float(wavelengths.min()), centre),
+                             speed=float(speeds.max()), contact=contact, hertz=hertz, x0=x0),
+                    modes=modes, dt=float(dt))
 
     static = dict(centre=float(centre), modes=modes, dt=float(dt), duration=float(duration),
                   x0=float(x0))
@@ -155,16 +165,17 @@ def _axis(name, values, *, lo, lo_open=False, unit=""):
 def _case(p, track, vehicle, contact, hertz, *, centre, modes, dt, duration, x0):
     """One case's metrics (the order of ``SWEEP_METRICS``); p = (amplitude, wavelength, speed)."""
     settlement = CosineSettlement(p[0], p[1], centre)
-    r = simulate(track, vehicle, settlement, speed=p[2], contact=contact, hertz=hertz,
-                 modes=modes, dt=dt, duration=duration, x0=x0)
-    st = solve_static(track, settlement, contact=contact)
-    inside = jnp.abs(st.x_base - centre) <= 0.5 * p[1]
-    free = (st.z_base - st.settlement <= 0) & inside
+    # the grid was checked before running; a case's failures go to its "result" column
+    r = simulate(Scenario(track, vehicle, settlement, speed=p[2], contact=contact, hertz=hertz,
+                          x0=x0), modes=modes, dt=dt, duration=duration, throw=False)
+    st = solve_static(track, settlement, contact=contact, throw=False)
     return jnp.stack([
         jnp.max(r.wheel_force), jnp.min(r.wheel_force), unloading_rate(r),
         jnp.max(jnp.abs(r.carbody_acc)), jnp.max(jnp.abs(r.carbody_acc_bogie)),
         jnp.maximum(jnp.max(r.rail_under_wheel), jnp.max(r.rail_field)),
-        jnp.max(r.max_subgrade_force), jnp.max(st.gap), track.grid_spacing * jnp.sum(free),
+        jnp.max(r.max_subgrade_force), jnp.max(st.gap),
+        unsupported_length(st, (centre - 0.5 * p[1], centre + 0.5 * p[1])),
+        jnp.maximum(r.result, st.result).astype(r.wheel_force.dtype),
     ])
 
 

@@ -1,15 +1,27 @@
-"""The CRH3 vehicle, half car on one rail (paper Table 1), and its presets."""
+"""Vehicles: the interface the dynamics needs, the CRH3 car (paper Table 1) and a train.
+
+``AbstractVehicle`` is everything ``dynamics`` asks of a vehicle: its degrees
+of freedom and their masses, the wheel offsets, the accelerations given the
+wheel-rail forces (Eq. 9), the static state on given wheel seats, and where
+the read-outs (car-body bounce and pitch, bogies, wheels) sit in the state.
+``Vehicle`` is the paper's 10-DOF half car; ``Train`` couples N of them only
+through the track, which is the worked example of a new vehicle (README,
+"Extending jaxtrack").
+"""
 
 from __future__ import annotations
 
+import abc
 import math
 
 import jax.numpy as jnp
+import numpy as np
 
 from ._pytree import _concrete, check_positive, check_range, pytree_dataclass
 
-__all__ = ["Vehicle", "VEHICLES", "vehicle_preset", "vehicle_accelerations",
-           "vehicle_static_state", "wheel_offsets", "floor_arms"]
+__all__ = ["AbstractVehicle", "Vehicle", "Train", "VEHICLES", "vehicle_preset",
+           "vehicle_accelerations", "vehicle_static_state", "wheel_offsets", "floor_arms",
+           "CRH3_CAR_LENGTH"]
 
 # Table 1 as printed: Cpz = 1.96e5 N s/m (primary, per axle box), Csz = 1.96e4 N s/m
 # (secondary, per bogie side). Almost certainly swapped in print, see Vehicle.
@@ -21,9 +33,72 @@ TABLE1_SECONDARY_DAMPING = 1.96e4
 # EN 14363 also measure on the floor above the bogies.
 FLOOR_INBOARD = 1.0  # m
 
+# CRH3 (Siemens Velaro CN): 8 cars, 200 m; end cars 25.535 m, intermediate cars 24.775 m
+# over the couplers. Consecutive cars' leading wheelsets are one car length apart.
+CRH3_CAR_LENGTH = 24.775  # m
+
+
+class AbstractVehicle(abc.ABC):
+    """What the dynamics needs of a vehicle (all SI, z down, forward +).
+
+    State: ``n_dof`` generalised coordinates z (vertical displacements and pitch
+    angles), velocities v. Wheels: ``n_wheels``, at ``wheel_offsets()`` from the
+    leading wheelset. Read-outs: index arrays into the state (``wheel_dofs``,
+    ``carbody_dofs``, ``pitch_dofs``, ``bogie_dofs``) and the floor points'
+    arms. ``n_cars`` is None for a single car (results without a car axis), or
+    the number of cars (results with one).
+    """
+
+    @property
+    @abc.abstractmethod
+    def n_dof(self) -> int: ...
+
+    @property
+    @abc.abstractmethod
+    def n_wheels(self) -> int: ...
+
+    @property
+    @abc.abstractmethod
+    def n_cars(self) -> int | None: ...
+
+    @abc.abstractmethod
+    def wheel_offsets(self):
+        """(n_wheels,) m, forward +, the leading wheelset at 0, the rest behind (negative)."""
+
+    @abc.abstractmethod
+    def accelerations(self, z, v, wheel_forces):
+        """(n_dof,) accelerations given the state and the wheel-rail forces (n_wheels,) N."""
+
+    @abc.abstractmethod
+    def mass_vector(self):
+        """(n_dof,) masses and pitch inertias (kg, kg m^2)."""
+
+    @abc.abstractmethod
+    def static_state(self, wheel_seats):
+        """(n_dof,) equilibrium with the wheels at ``wheel_seats`` (n_wheels,) m."""
+
+    @abc.abstractmethod
+    def static_wheel_loads(self):
+        """(n_wheels,) N on a level track."""
+
+    @abc.abstractmethod
+    def floor_arms(self):
+        """Arms (m, forward +) of the over-bogie floor points from each car-body centre:
+        (2,) for a single car, (n_cars, 2) for several."""
+
+    wheel_dofs: np.ndarray
+    carbody_dofs: np.ndarray
+    pitch_dofs: np.ndarray
+    bogie_dofs: np.ndarray
+
+    @property
+    def wheel_radius(self):
+        """m, for the default Hertz law."""
+        raise NotImplementedError
+
 
 @pytree_dataclass
-class Vehicle:
+class Vehicle(AbstractVehicle):
     """CRH3 EMU, half car on one rail: masses and inertias are half of Table 1.
 
     The defaults are ``Vehicle.crh3()``, Table 1 with two misprints corrected:
@@ -90,6 +165,120 @@ class Vehicle:
     def static_wheel_load(self):
         """N per wheel on a level track."""
         return self.total_mass * self.g / 4.0
+
+    # --- the AbstractVehicle interface: state (Zc, beta_c, Zt1, beta_t1, Zt2, beta_t2, Zw1..4)
+    n_dof = 10
+    n_wheels = 4
+    n_cars = None
+    wheel_dofs = np.arange(6, 10)
+    carbody_dofs = np.array([0])
+    pitch_dofs = np.array([1])
+    bogie_dofs = np.array([2, 4])
+
+    def wheel_offsets(self):
+        return wheel_offsets(self)
+
+    def accelerations(self, z, v, wheel_forces):
+        return vehicle_accelerations(self, z, v, wheel_forces)
+
+    def mass_vector(self):
+        return vehicle_mass_vector(self)
+
+    def static_state(self, wheel_seats):
+        return vehicle_static_state(self, wheel_seats)
+
+    def static_wheel_loads(self):
+        return jnp.full(4, self.static_wheel_load)
+
+    def floor_arms(self):
+        return floor_arms(self)
+
+
+@pytree_dataclass
+class Train(AbstractVehicle):
+    """``cars`` coupled only through the track, their leading wheelsets ``car_spacing`` apart.
+
+    Each car is a ``Vehicle`` (10 DOFs, 4 wheels) with its own wheelsets; the
+    state is the cars' states one after another, the leading car first. Results
+    carry a car axis: ``carbody_acc`` (nt, n_cars), ``carbody_acc_bogie`` (nt,
+    n_cars, 2), wheels (nt, 4 n_cars). ``car_spacing`` defaults to the CRH3
+    intermediate car length (``CRH3_CAR_LENGTH``).
+    """
+
+    cars: tuple = (Vehicle(),)
+    car_spacing: float = CRH3_CAR_LENGTH  # m
+
+    def __post_init__(self):
+        if len(self.cars) < 1 or not all(isinstance(c, Vehicle) for c in self.cars):
+            raise ValueError("Train.cars must be a non-empty tuple of Vehicle")
+        lead = _concrete(self.cars[0].bogie_distance)
+        wb = _concrete(self.cars[0].wheelbase)
+        lo = float(lead + wb) if lead is not None and wb is not None else 0.0
+        check_range("Train.car_spacing", self.car_spacing, lo, lo_open=True, unit="m "
+                    "(longer than a car's wheelsets span)")
+
+    @classmethod
+    def of(cls, n: int, vehicle: Vehicle | None = None, car_spacing: float = CRH3_CAR_LENGTH):
+        """``n`` identical cars (``Vehicle()`` by default)."""
+        check_range("cars", n, 1)
+        return cls(cars=(Vehicle() if vehicle is None else vehicle,) * int(n),
+                   car_spacing=car_spacing)
+
+    @property
+    def n_cars(self) -> int:
+        return len(self.cars)
+
+    @property
+    def n_dof(self) -> int:
+        return 10 * self.n_cars
+
+    @property
+    def n_wheels(self) -> int:
+        return 4 * self.n_cars
+
+    def _per_car(self, dofs):
+        return np.concatenate([dofs + 10 * k for k in range(self.n_cars)])
+
+    # each car's read-out rows, offset by 10 DOFs per car
+    wheel_dofs = property(lambda self: self._per_car(Vehicle.wheel_dofs))
+    carbody_dofs = property(lambda self: self._per_car(Vehicle.carbody_dofs))
+    pitch_dofs = property(lambda self: self._per_car(Vehicle.pitch_dofs))
+    bogie_dofs = property(lambda self: self._per_car(Vehicle.bogie_dofs))
+
+    @property
+    def wheel_radius(self):
+        return self.cars[0].wheel_radius
+
+    @property
+    def total_mass(self):
+        return sum(c.total_mass for c in self.cars)
+
+    @property
+    def static_wheel_load(self):
+        """(n_wheels,) N."""
+        return self.static_wheel_loads()
+
+    def wheel_offsets(self):
+        return jnp.concatenate([c.wheel_offsets() - k * self.car_spacing
+                                for k, c in enumerate(self.cars)])
+
+    def accelerations(self, z, v, wheel_forces):
+        return jnp.concatenate([c.accelerations(z[10 * k:10 * k + 10], v[10 * k:10 * k + 10],
+                                                wheel_forces[4 * k:4 * k + 4])
+                                for k, c in enumerate(self.cars)])
+
+    def mass_vector(self):
+        return jnp.concatenate([c.mass_vector() for c in self.cars])
+
+    def static_state(self, wheel_seats):
+        return jnp.concatenate([c.static_state(wheel_seats[4 * k:4 * k + 4])
+                                for k, c in enumerate(self.cars)])
+
+    def static_wheel_loads(self):
+        return jnp.concatenate([c.static_wheel_loads() for c in self.cars])
+
+    def floor_arms(self):
+        return jnp.stack([c.floor_arms() for c in self.cars])
 
 
 VEHICLES = {"crh3": Vehicle.crh3, "crh3-table1": Vehicle.crh3_table1}

@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+from _scenarios import run
 
 import jaxtrack as jt
 from jaxtrack.cli import main
@@ -42,7 +43,8 @@ def test_run_command_writes_summary_and_series(tmp_path):
     out = tmp_path / "run"
     assert main(["run", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary) == {"static", "dynamic", "vehicle"} and summary["vehicle"] == "crh3"
+    assert set(summary) == {"static", "dynamic", "vehicle", "cars"}
+    assert summary["vehicle"] == "crh3" and summary["cars"] == 1
     assert tuple(summary["static"]) == STATIC_KEYS
     assert set(summary["dynamic"]) == {"contact_failure", "perfect_contact"}
     for case, block in summary["dynamic"].items():
@@ -92,7 +94,7 @@ def test_sweep_command(tmp_path, capsys):
     # the 10 mm / 10 m row is the paper's case: the same numbers as jaxtrack run
     track = jt.Track().centred_on(70.0)
     s = jt.CosineSettlement(0.010, 10.0, 70.0)
-    r = jt.simulate(track, jt.Vehicle(), s)
+    r = run(track, jt.Vehicle(), s)
     assert float(rows[1]["max_wheel_force_kN"]) == pytest.approx(float(np.max(r.wheel_force)) * 1e-3, rel=1e-5)
     for name in ("sweep_limits", "sweep_max_wheel_force", "sweep_static_max_gap"):
         assert (out / f"{name}.png").stat().st_size > 10_000
@@ -132,3 +134,20 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
     assert (out / "fit_profile.png").stat().st_size > 10_000
     printed = capsys.readouterr().out
     assert "lbfgs" in printed and "converged" in printed
+
+
+@pytest.mark.slow
+def test_run_command_with_a_train(tmp_path, capsys):
+    """--cars 2: the section and track move so the rear car starts on the track; the summary
+    has a block per car whose extremes make up the train's."""
+    out = tmp_path / "train"
+    assert main(["run", "--cars", "2", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["cars"] == 2
+    block = summary["dynamic"]["contact_failure"]
+    assert [c["car"] for c in block["cars"]] == [1, 2]
+    assert block["max_wheel_force_kN"] == pytest.approx(max(c["max_wheel_force_kN"]
+                                                            for c in block["cars"]))
+    data = np.load(out / "dynamic_contact_failure.npz")
+    assert data["wheel_force_kN"].shape[1] == 8 and data["carbody_acc_m_s2"].shape[1] == 2
+    assert "x 2 cars" in capsys.readouterr().out

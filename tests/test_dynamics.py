@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _scenarios import run
 
 import jaxtrack as jt
 
@@ -14,7 +15,7 @@ SETTLED = jt.CosineSettlement(0.010, 10.0, 70.0)
 
 def test_vehicle_standing_on_the_track_does_not_move():
     """From the modal static state, at (almost) zero speed nothing happens: no start transient."""
-    r = jt.simulate(TRACK, VEHICLE, None, speed=1e-6, duration=0.1)
+    r = run(TRACK, VEHICLE, None, speed=1e-6, duration=0.1)
     p0 = float(r.static_wheel_load)
     np.testing.assert_allclose(np.asarray(r.wheel_force), p0, rtol=1e-7)
     assert float(jnp.max(jnp.abs(r.carbody_acc))) < 1e-6
@@ -23,7 +24,7 @@ def test_vehicle_standing_on_the_track_does_not_move():
 def test_undisturbed_track_keeps_the_static_load():
     """At 300 km/h on level track the wheel force stays at 66.2 kN but for the
     fastener-passing ripple (v / 0.625 m = 133 Hz, a few per cent)."""
-    r = jt.simulate(TRACK, VEHICLE, None, duration=0.1)
+    r = run(TRACK, VEHICLE, None, duration=0.1)
     p = np.asarray(r.wheel_force)[200:]  # after the 20 ms start from rest at speed
     p0 = float(r.static_wheel_load)
     assert abs(p.mean() / p0 - 1) < 0.005
@@ -43,10 +44,10 @@ def test_slow_load_reproduces_the_static_deflection():
     errors = []
     # 480 rail modes reach 5.3 kHz: the stability check asks for dt <= 6e-5 s
     for modes, dt in ((None, 1e-4), (jt.ModeCounts(rail=480, slab=8, base=120), 5e-5)):
-        r = jt.simulate(TRACK, VEHICLE, None, speed=1.0, duration=0.05, modes=modes, dt=dt)
+        r = run(TRACK, VEHICLE, None, speed=1.0, duration=0.05, modes=modes, dt=dt)
         xw = np.asarray(r.wheel_x[-1])
         st = jt.solve_static(TRACK, rail_loads_x=xw, rail_loads=np.full(4, float(r.static_wheel_load)))
-        z_static = np.asarray(jt.rail_deflection_at(st, TRACK, None, xw))
+        z_static = np.asarray(jt.rail_deflection_at(st, xw))
         errors.append(np.max(np.abs(np.asarray(r.rail_under_wheel[-1]) / z_static - 1)))
     assert errors[0] < 0.015
     assert errors[1] < 0.6 * errors[0]
@@ -54,7 +55,7 @@ def test_slow_load_reproduces_the_static_deflection():
 
 def test_settled_static_state_matches_flexibility_solve():
     """The modal model's own equilibrium on the settled track (t = 0) vs the flexibility method."""
-    r = jt.simulate(TRACK, VEHICLE, SETTLED, duration=0.1, field_every=20)
+    r = run(TRACK, VEHICLE, SETTLED, duration=0.1, field_every=20)
     xw = np.asarray(r.wheel_x[0])
     st = jt.solve_static(TRACK, SETTLED, rail_loads_x=xw, rail_loads=np.full(4, float(r.static_wheel_load)))
     z = np.asarray(r.rail_field[0])
@@ -63,41 +64,41 @@ def test_settled_static_state_matches_flexibility_solve():
 
 def test_jit_matches_plain_call_and_smooth_matches_exact():
     kw = dict(duration=0.1, x0=66.0)  # the leading wheelset crosses the centre
-    plain = jt.simulate(TRACK, VEHICLE, SETTLED, **kw)
+    plain = run(TRACK, VEHICLE, SETTLED, **kw)
 
     @jax.jit
     def jitted(amplitude):
-        return jt.simulate(TRACK, VEHICLE, jt.CosineSettlement(amplitude, 10.0, 70.0), **kw).wheel_force
+        return run(TRACK, VEHICLE, jt.CosineSettlement(amplitude, 10.0, 70.0), **kw).wheel_force
 
     np.testing.assert_allclose(np.asarray(jitted(0.010)), np.asarray(plain.wheel_force), rtol=1e-9)
-    smooth = jt.simulate(TRACK, VEHICLE, SETTLED, contact=jt.SmoothContact(1e-7), **kw)
+    smooth = run(TRACK, VEHICLE, SETTLED, contact=jt.SmoothContact(1e-7), **kw)
     np.testing.assert_allclose(np.asarray(smooth.wheel_force), np.asarray(plain.wheel_force),
                                rtol=0.005)
 
 
 def test_time_step_past_stability_limit_is_refused():
     with pytest.raises(ValueError, match=r"dt = 0.0005 s is past the stability limit .* dt must lie in \(0, 0.000"):
-        jt.simulate(TRACK, VEHICLE, SETTLED, dt=5e-4, duration=0.05)
+        run(TRACK, VEHICLE, SETTLED, dt=5e-4, duration=0.05)
 
 
 def test_bad_dynamic_input():
     with pytest.raises(ValueError, match=r"duration: the leading wheelset would leave the track"):
-        jt.simulate(TRACK, VEHICLE, SETTLED, duration=2.0)
+        run(TRACK, VEHICLE, SETTLED, duration=2.0)
     # 1.481 s at 81 m/s ends at 152.46 m, but padded to whole 20-step blocks (1.482 s) at
     # 152.54 m, past the track end (152.5 m): the padded steps would run off the modes
     with pytest.raises(ValueError, match=r"padded to whole blocks .* duration must be <= 1.48 s"):
-        jt.simulate(TRACK, VEHICLE, SETTLED, speed=81.0, duration=1.481)
+        run(TRACK, VEHICLE, SETTLED, speed=81.0, duration=1.481)
     with pytest.raises(ValueError, match=r"speed must lie in \(0, inf\) m/s"):
-        jt.simulate(TRACK, VEHICLE, SETTLED, speed=-1.0)
+        run(TRACK, VEHICLE, SETTLED, speed=-1.0)
     with pytest.raises(ValueError, match=r"x0 must put every wheelset on the track"):
-        jt.simulate(TRACK, VEHICLE, SETTLED, x0=10.0)
+        run(TRACK, VEHICLE, SETTLED, x0=10.0)
 
 
 @pytest.mark.slow
 def test_converged_in_time_step_and_modes():
     """Halving dt and raising every mode count change the peaks by < 1 %."""
     def peaks(**kw):
-        r = jt.simulate(TRACK, VEHICLE, SETTLED, duration=1.0, **kw)
+        r = run(TRACK, VEHICLE, SETTLED, duration=1.0, **kw)
         return np.array([float(jnp.max(r.wheel_force)), float(jnp.max(jnp.abs(r.carbody_acc)))])
 
     base = peaks()

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _scenarios import run
 
 import jaxtrack as jt
 from jaxtrack import metrics
@@ -22,7 +23,7 @@ SMOOTH = jt.SmoothContact(1e-6)
 
 def outputs(p, contact=SMOOTH, **kw):
     track = dataclasses.replace(TRACK, subgrade_modulus=p[3])
-    r = jt.simulate(track, VEHICLE, jt.CosineSettlement(p[0], p[1], p[2]), speed=p[4],
+    r = run(track, VEHICLE, jt.CosineSettlement(p[0], p[1], p[2]), speed=p[4],
                     contact=contact, **{**SHORT, **kw})
     return jnp.stack([metrics.peak_wheel_force(r, smooth=True), metrics.rms_carbody_acc(r),
                       metrics.unloading_rate(r, smooth=True)])
@@ -75,7 +76,7 @@ def test_gradients_finite_through_contact_switches():
     default case with the exact step law, where the arched track lifts off and
     lands again under the wheels."""
     p = jnp.asarray(P0).at[0].set(0.030).at[1].set(8.0).at[4].set(350 / 3.6)
-    r = jt.simulate(TRACK, VEHICLE, jt.CosineSettlement(p[0], p[1], p[2]), speed=p[4],
+    r = run(TRACK, VEHICLE, jt.CosineSettlement(p[0], p[1], p[2]), speed=p[4],
                     perfect_contact=True, **SHORT)
     assert float(jnp.min(r.wheel_force)) == 0.0, "the case must include loss of wheel contact"
     g = np.asarray(jax.jacrev(lambda q: outputs(q, perfect_contact=True))(p))
@@ -97,7 +98,7 @@ def test_smooth_contact_tends_to_exact_in_the_dynamics():
 
 
 def test_smooth_maxima_bound_the_exact_ones():
-    r = jt.simulate(TRACK, VEHICLE, jt.CosineSettlement(*P0[:3]), **SHORT)
+    r = run(TRACK, VEHICLE, jt.CosineSettlement(*P0[:3]), **SHORT)
     for exact, smooth, scale, n in (
         (metrics.peak_wheel_force(r), metrics.peak_wheel_force(r, smooth=True), metrics.FORCE_SCALE, r.wheel_force.size),
         (metrics.peak_carbody_acc(r), metrics.peak_carbody_acc(r, smooth=True), metrics.ACC_SCALE, 2 * r.carbody_acc.size),
@@ -106,7 +107,7 @@ def test_smooth_maxima_bound_the_exact_ones():
         assert float(exact) <= float(smooth) <= float(exact) + scale * np.log(n)
     st = jt.solve_static(TRACK, jt.CosineSettlement(*P0[:3]))
     free = float(np.sum(np.asarray(st.contact) == 0)) * TRACK.grid_spacing
-    assert float(metrics.smooth_unsupported_length(st, TRACK, 1e-9)) == pytest.approx(free, abs=TRACK.grid_spacing)
+    assert float(metrics.unsupported_length(st, width=1e-9)) == pytest.approx(free, abs=TRACK.grid_spacing)
 
 
 TRACK_LEAVES = ("fastener_stiffness", "mortar_E", "subgrade_damping", "slab_E", "base_E")
@@ -122,7 +123,7 @@ def test_gradient_with_respect_to_track_leaves():
 
     def peak(v):
         track = dataclasses.replace(TRACK, **dict(zip(TRACK_LEAVES, v)))
-        r = jt.simulate(track, VEHICLE, s, contact=SMOOTH, x0=66.0, duration=0.05)
+        r = run(track, VEHICLE, s, contact=SMOOTH, x0=66.0, duration=0.05)
         return metrics.peak_wheel_force(r, smooth=True)
 
     J = np.asarray(jax.jacfwd(peak)(jnp.asarray(base)))
@@ -137,7 +138,7 @@ def test_gradient_with_respect_to_free_form_nodes():
     """A nodal settlement profile: one reverse pass gives every node's sensitivity."""
     def peak(values):
         s = jt.FreeFormSettlement(values, start=64.0, stop=76.0)
-        r = jt.simulate(TRACK, VEHICLE, s, contact=SMOOTH, x0=60.0, duration=0.1)
+        r = run(TRACK, VEHICLE, s, contact=SMOOTH, x0=60.0, duration=0.1)
         return metrics.peak_wheel_force(r, smooth=True)
 
     v0 = 0.008 * np.sin(np.pi * np.arange(1, 12) / 12)

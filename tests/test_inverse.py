@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 import jaxtrack as jt
-from jaxtrack.cli import RESOLUTIONS, write_fit
 from jaxtrack.inverse import (
     Experiment,
     FitResult,
@@ -25,6 +24,8 @@ from jaxtrack.inverse import (
 from jaxtrack.modal import ModeCounts
 from jaxtrack.profiles import CosineProfile, FreeProfile
 from jaxtrack.record import MIN_SAMPLES, Record, read_record, write_record
+from jaxtrack.resolution import RESOLUTIONS
+from jaxtrack.summary import write_fit
 
 TRACK = jt.Track(n_slabs=14)  # x from 2.5 to 72.5 m
 DT, RAIL_WL, BASE_WL = RESOLUTIONS["coarse"]
@@ -60,7 +61,7 @@ def test_free_form_fit_recovers_two_bumps(tmp_path):
     # the data term ends near the noise floor: 5 % noise is 0.0025 of the signal power
     assert result.data_loss < 2 * 0.05**2
     # the output writer of `jaxtrack fit --profile free`
-    summary = write_fit(tmp_path, result, exp, profile="free", resolution="coarse")
+    summary = write_fit(tmp_path, result, exp, resolution="coarse")
     rows = np.genfromtxt(tmp_path / "profile.csv", delimiter=",", names=True)
     assert rows.dtype.names == ("x_m", "settlement_mm", "std_mm")
     np.testing.assert_allclose(rows["settlement_mm"], 1e3 * result.params, rtol=1e-5, atol=1e-6)

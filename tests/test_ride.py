@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _scenarios import run
 
 import jaxtrack as jt
 from jaxtrack import metrics, ride
@@ -59,7 +60,7 @@ def test_floor_point_acceleration_of_a_rigid_car_body():
 def short_run():
     """The leading bogie from x = 60 m into the paper's settlement (0.15 s)."""
     track = jt.Track().centred_on(70.0)
-    return jt.simulate(track, jt.Vehicle(), jt.CosineSettlement(0.010, 10.0, 70.0), x0=60.0,
+    return run(track, jt.Vehicle(), jt.CosineSettlement(0.010, 10.0, 70.0), x0=60.0,
                        duration=0.15)
 
 
@@ -163,7 +164,7 @@ def test_run_metric_gradients_match_finite_differences():
     contact = jt.SmoothContact(1e-6)
 
     def out(a):
-        r = jt.simulate(track, jt.Vehicle(), jt.CosineSettlement(a, 10.0, 70.0), x0=60.0,
+        r = run(track, jt.Vehicle(), jt.CosineSettlement(a, 10.0, 70.0), x0=60.0,
                         duration=0.12, contact=contact)
         return jnp.stack([metrics.peak_carbody_acc(r, smooth=True, point="bogie"),
                           metrics.sperling_index(r), metrics.weighted_rms_acc(r)])

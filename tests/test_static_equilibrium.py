@@ -114,7 +114,7 @@ def test_point_load_against_hetenyi(k1, tol):
     r0 = jt.solve_static(track)
     r1 = jt.solve_static(track, rail_loads_x=np.array([x0]), rail_loads=np.array([P]))
     x = np.linspace(x0 - 6, x0 + 6, 241)
-    w = np.asarray(jt.rail_deflection_at(r1, track, None, x) - jt.rail_deflection_at(r0, track, None, x))
+    w = np.asarray(jt.rail_deflection_at(r1, x) - jt.rail_deflection_at(r0, x))
     k = k1 / track.fastener_spacing
     beta = (k / (4 * float(track.rail_EI))) ** 0.25
     d = np.abs(x - x0)

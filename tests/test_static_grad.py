@@ -20,7 +20,7 @@ def outputs(p, contact):
     track = dataclasses.replace(TRACK, subgrade_modulus=p[2])
     s = jt.CosineSettlement(p[0], p[1], 70.0)
     r = jt.solve_static(track, s, contact=contact)
-    return jnp.stack([jt.rail_deflection_at(r, track, s, 70.0), jnp.max(r.subgrade_force)])
+    return jnp.stack([jt.rail_deflection_at(r, 70.0), jnp.max(r.subgrade_force)])
 
 
 @pytest.mark.parametrize("contact", [jt.ExactContact(), jt.SmoothContact(1e-6)], ids=["exact", "smooth"])

@@ -19,7 +19,7 @@ def case():
     track = jt.Track().centred_on(70.0)
     settlement = jt.CosineSettlement(0.010, 10.0, 70.0)
     result = jt.solve_static(track, settlement)
-    return track, settlement, result, static_summary(result, track, settlement)
+    return track, settlement, result, static_summary(result)
 
 
 def test_converged(case):

@@ -8,6 +8,7 @@ import sys
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _scenarios import run
 
 import jaxtrack as jt
 from jaxtrack.cli import parse_grid
@@ -28,7 +29,7 @@ def test_rows_equal_single_runs(small):
     track = jt.Track().centred_on(70.0)
     for row in small.rows():
         s = jt.CosineSettlement(row["amplitude"], row["wavelength"], 70.0)
-        r = jt.simulate(track, jt.Vehicle(), s, speed=row["speed"], **SHORT)
+        r = run(track, jt.Vehicle(), s, speed=row["speed"], **SHORT)
         st = jt.solve_static(track, s)
         x = np.asarray(st.x_base)
         inside = np.abs(x - 70.0) <= 0.5 * row["wavelength"]
@@ -44,6 +45,7 @@ def test_rows_equal_single_runs(small):
             "max_subgrade_force": float(jnp.max(r.max_subgrade_force)),
             "static_max_gap": float(jnp.max(st.gap)),
             "static_unsupported_length": 0.3125 * np.sum(np.asarray(st.contact)[inside] == 0),
+            "result": max(int(r.result), int(st.result)),
         }
         for name in SWEEP_METRICS:
             assert row[name] == pytest.approx(expected[name], rel=1e-7, abs=1e-12), name

@@ -1,0 +1,23 @@
+"""Model resolution presets: the time step and the shortest modal wavelengths kept."""
+
+from __future__ import annotations
+
+from .modal import ModeCounts
+
+__all__ = ["RESOLUTIONS", "model_resolution"]
+
+# name: (time step s, shortest rail modal wavelength m, shortest base modal wavelength m)
+RESOLUTIONS = {
+    "paper": (1.0e-4, 1.25, 2.5),
+    # twice the step and half the modes: car-body acceleration within ~2 % of
+    # "paper" (measured on a 10 mm / 10 m settlement), about 10x faster
+    "coarse": (2.0e-4, 2.5, 5.0),
+}
+
+
+def model_resolution(track, name: str = "paper"):
+    """``(modes, dt)`` of the preset ``name`` for ``track``."""
+    if name not in RESOLUTIONS:
+        raise ValueError(f"resolution must be one of {', '.join(RESOLUTIONS)}; got {name!r}")
+    dt, rail_wl, base_wl = RESOLUTIONS[name]
+    return ModeCounts.for_track(track, rail_wavelength=rail_wl, base_wavelength=base_wl), dt

@@ -1,0 +1,105 @@
+"""A run's physical inputs as one pytree: track, vehicle, settlement, speed and the laws.
+
+``simulate(scenario)`` runs it; results carry the scenario they came from, so
+read-outs and plots need nothing else. Numerical settings (modes, time step,
+duration) are not part of it. Every field is a pytree, so a scenario is
+jitted, vmapped and differentiated as it is (``dataclasses.replace`` or
+``Scenario.replace`` changes a field).
+
+The paper's comparison case is a transformation, not a flag:
+``scenario.perfect_contact()`` is the same run with a bilateral, level
+subgrade and the settlement moved into the rail irregularity (Eq. 16).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from ._pytree import pytree_dataclass
+from .contact import Bilateral, ExactContact
+from .dynamics import CLEARANCE, DEFAULT_SPEED, DEFAULT_X0
+from .irregularity import IrregularitySum
+from .settlement import UniformSettlement
+from .track import Track
+from .vehicle import AbstractVehicle, Vehicle
+from .wheelrail import Hertz
+
+__all__ = ["Scenario", "layout_for"]
+
+# the rear wheelset starts at least this far onto the track (the paper's car: 10 m)
+REAR_MARGIN = 10.0  # m
+
+
+@pytree_dataclass
+class Scenario:
+    """What is simulated. SI units: ``speed`` m/s, ``x0`` m (the leading wheelset at t = 0).
+
+    ``settlement`` is a profile of ``jaxtrack.settlement`` (level subgrade by
+    default); ``contact`` the subgrade law (``ExactContact`` by default, the
+    paper's); ``irregularity`` a callable rail profile x -> z (m) or None;
+    ``hertz`` the wheel-rail law (default: Zhai's worn tread for the vehicle's
+    wheel radius).
+    """
+
+    track: Track = Track()
+    vehicle: Vehicle = Vehicle()
+    settlement: object = UniformSettlement(0.0)
+    speed: float = DEFAULT_SPEED
+    contact: object = ExactContact()
+    irregularity: object = None
+    hertz: object = None
+    x0: float = DEFAULT_X0
+
+    def __post_init__(self):
+        if self.settlement is None:  # None means level subgrade, as everywhere else
+            object.__setattr__(self, "settlement", UniformSettlement(0.0))
+        if not isinstance(self.vehicle, AbstractVehicle):
+            raise ValueError(f"Scenario.vehicle must be a Vehicle, a Train or another "
+                             f"AbstractVehicle; got {type(self.vehicle).__name__}")
+
+    @property
+    def wheel_rail(self) -> Hertz:
+        """The Hertz law in use."""
+        return Hertz.worn(self.vehicle.wheel_radius) if self.hertz is None else self.hertz
+
+    @property
+    def section(self):
+        """The settled section (lo, hi) m, wherever the settlement acts (subgrade or rail)."""
+        section = getattr(self.settlement, "section", None)
+        if section is None and isinstance(self.irregularity, IrregularitySum):
+            sections = [p.section for p in self.irregularity.parts
+                        if getattr(p, "section", None) is not None]
+            section = sections[0] if sections else None
+        return section
+
+    def replace(self, **changes) -> Scenario:
+        return dataclasses.replace(self, **changes)
+
+    def perfect_contact(self) -> Scenario:
+        """The paper's comparison: bilateral, level subgrade; the settlement on the rail."""
+        parts = (self.settlement,) if self.irregularity is None else (self.irregularity,
+                                                                       self.settlement)
+        return self.replace(contact=Bilateral(), settlement=UniformSettlement(0.0),
+                            irregularity=IrregularitySum(parts))
+
+
+def layout_for(vehicle, wavelength: float, centre: float = 70.0):
+    """``(track, x0, centre)``: the paper's layout (x0 = 32.5 m, section centred at 70 m on a
+    150 m track) moved and lengthened for a longer vehicle.
+
+    The leading wheelset starts 37.5 m before the section centre, as in the paper; both
+    shift forward until the rear wheelset starts ``REAR_MARGIN`` onto the track, and the
+    track grows until the whole run (the rear wheelset 20 m past the section) fits.
+    """
+    import math
+
+    import numpy as np
+
+    base = Track()
+    rear = -float(np.min(np.asarray(vehicle.wheel_offsets())))
+    shift = max(0.0, base.x_start + rear + REAR_MARGIN - DEFAULT_X0)
+    centre = float(centre) + shift
+    end = centre + 0.5 * float(wavelength) + CLEARANCE + rear + REAR_MARGIN
+    n_slabs = max(base.n_slabs, math.ceil((end - base.x_start) / base.slab_period))
+    return (dataclasses.replace(base, n_slabs=n_slabs).centred_on(centre),
+            DEFAULT_X0 + shift, centre)
