@@ -43,15 +43,16 @@ def main():
     track, s = jt.Track(), jt.CosineSettlement(0.010, 10.0, 70.0)
     contact = jt.ExactContact()
     empty = jnp.zeros((0,))
+    ok = jnp.asarray(True)  # the inputs' validity flag (they are concrete and valid here)
 
     t0 = time.perf_counter()
-    lowered = _solve.lower(track, s, contact, empty, empty, max_iter=100, tol=1e-10)
+    lowered = _solve.lower(track, s, contact, empty, empty, ok, max_iter=100, tol=1e-10)
     compiled = lowered.compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
 
     def ours():
-        return compiled(track, s, contact, empty, empty, tol=1e-10).z_base.block_until_ready()
+        return compiled(track, s, contact, empty, empty, ok, tol=1e-10).z_base.block_until_ready()
 
     ours()
     t_ours = timed(ours, args.repeat)

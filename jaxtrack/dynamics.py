@@ -20,6 +20,7 @@ laws, and the transposed products back.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -35,8 +36,8 @@ from .settlement import check_on_track
 from .static import _end_line, solve_static
 from .vehicle import Vehicle
 
-__all__ = ["DynamicResult", "simulate", "DEFAULT_X0", "DEFAULT_DT", "DEFAULT_SPEED",
-           "check_time_step"]
+__all__ = ["DynamicResult", "RunPlan", "simulate", "plan_run", "DEFAULT_X0", "DEFAULT_DT",
+           "DEFAULT_SPEED", "check_time_step"]
 
 DEFAULT_X0 = 32.5  # m, leading wheelset at t = 0: reaches x = 65 m at 0.39 s at 300 km/h
 DEFAULT_DT = 1.0e-4  # s, the paper's step
@@ -100,20 +101,9 @@ def simulate(
     track = scenario.track
     modes = ModeCounts.for_track(track) if modes is None else modes
     check_on_track(scenario.settlement, track)
-    check_range("dt", dt, 0.0, lo_open=True, unit="s")
-    check_range("field_every", field_every, 1)
-    n_steps = _n_steps(scenario, dt, duration)
-    n_blocks = -(-n_steps // field_every)
-    v, x_lead = _concrete(scenario.speed), _concrete(scenario.x0)
-    if v is not None and x_lead is not None:
-        # the run is padded to whole blocks; the padded steps must stay on the track too
-        end = float(x_lead) + float(v) * dt * n_blocks * field_every
-        if end > track.x_end:
-            raise ValueError(
-                f"duration: the run is padded to whole blocks of field_every = {field_every} "
-                f"steps, and its last block would take the leading wheelset to x = {end:g} m > "
-                f"{track.x_end:g} m; duration must be <= "
-                f"{longest_run(track, float(x_lead), float(v), dt, field_every):.6g} s")
+    check_range("speed", scenario.speed, 0.0, lo_open=True, unit="m/s")
+    plan = plan_run(track, scenario.vehicle, x0=scenario.x0, speed=scenario.speed, dt=dt,
+                    duration=duration, field_every=field_every, section=scenario.section)
     scenario = scenario.replace(speed=jnp.asarray(scenario.speed), x0=jnp.asarray(scenario.x0),
                                 hertz=scenario.wheel_rail)
     scenario, ok = enforce(scenario, throw=throw, also=lambda: check_range(
@@ -122,50 +112,102 @@ def simulate(
     init_result = jnp.where(ok, init_result, RESULTS.invalid_input)
     if all(_concrete(leaf) is not None for leaf in jax.tree_util.tree_leaves(scenario)):
         check_time_step(scenario, modes=modes, dt=float(dt), X0=X0)
-    return _run(scenario, X0, init_result, modes=modes, dt=float(dt), n_blocks=n_blocks,
-                block=int(field_every), checkpoint=checkpoint)
+    return _run(scenario, X0, init_result, modes=modes, dt=float(dt), n_blocks=plan.n_blocks,
+                block=plan.block, checkpoint=checkpoint)
 
 
-def run_length(duration, dt, field_every=FIELD_EVERY):
-    """The time (s) a run of ``duration`` actually covers: whole steps, whole blocks."""
-    n_steps = math.ceil(duration / dt - 1e-9)
-    return dt * field_every * -(-n_steps // field_every)
+@dataclasses.dataclass(frozen=True)
+class RunPlan:
+    """How long a run is and where it takes the vehicle: the one place that works it out.
+
+    A run is padded to whole blocks of ``block`` steps (the saved fields' spacing)
+    and the padded steps are integrated too, so they must stay on the track as
+    well. ``x0`` and ``speed`` are None when traced (under a caller's ``jit``),
+    and then nothing about the track ends can be checked.
+    """
+
+    dt: float  # s
+    block: int  # steps per saved block
+    duration: float  # s asked for (or the default)
+    x0: float | None  # m, the leading wheelset at t = 0
+    speed: float | None  # m/s
+    rear: float  # m, how far the rear wheelset runs behind the leading one
+    track_start: float  # m
+    track_end: float  # m
+
+    @property
+    def n_blocks(self) -> int:
+        n_steps = math.ceil(self.duration / self.dt - 1e-9)
+        return -(-n_steps // self.block)
+
+    @property
+    def n_steps(self) -> int:
+        return self.n_blocks * self.block
+
+    @property
+    def covered(self) -> float:
+        """s the run covers, padding included."""
+        return self.dt * self.n_steps
+
+    @property
+    def end(self) -> float | None:
+        """m, the leading wheelset at the last (padded) step."""
+        return None if self.x0 is None or self.speed is None else self.x0 + self.speed * self.covered
+
+    @property
+    def longest(self) -> float | None:
+        """s, the longest duration whose padded run keeps the leading wheelset on the track."""
+        if self.x0 is None or self.speed is None:
+            return None
+        span = self.dt * self.block
+        return (self.track_end - self.x0) / self.speed // span * span
+
+    def check_start(self) -> RunPlan:
+        """Raise unless every wheelset starts on the track."""
+        if self.x0 is not None and self.x0 - self.rear < self.track_start:
+            raise ValueError(f"x0 must put every wheelset on the track: x0 >= "
+                             f"{self.track_start + self.rear:g} m; got {self.x0:g} m")
+        return self
+
+    def check(self) -> RunPlan:
+        """Raise unless every wheelset starts on the track and the leading one stays on it."""
+        self.check_start()
+        end = self.end
+        if end is not None and end > self.track_end:
+            raise ValueError(
+                f"duration: the leading wheelset would leave the track (x = {end:g} m > "
+                f"{self.track_end:g} m at the last step; runs are padded to whole blocks of "
+                f"{self.block} steps); duration must be <= {self.longest:.6g} s")
+        return self
 
 
-def longest_run(track, x0, speed, dt, field_every=FIELD_EVERY):
-    """The longest run (s) that keeps the leading wheelset on the track, padding included."""
-    block = dt * field_every
-    return (track.x_end - x0) / speed // block * block
+def plan_run(track, vehicle, *, x0, speed, dt=DEFAULT_DT, duration=None, field_every=FIELD_EVERY,
+             section=None, check=True) -> RunPlan:
+    """The ``RunPlan`` of a run (checked unless ``check=False``).
 
-
-def _n_steps(scenario, dt, duration):
-    track, vehicle = scenario.track, scenario.vehicle
+    ``duration`` (s) defaults to until the rear wheelset is ``CLEARANCE`` past
+    ``section`` (lo, hi) m, at least 1.0 s.
+    """
+    check_range("dt", dt, 0.0, lo_open=True, unit="s")
+    check_range("field_every", field_every, 1)
     with jax.ensure_compile_time_eval():  # concrete inside a caller's jit when it can be
         offsets = _concrete(vehicle.wheel_offsets())
         if offsets is None:  # traced geometry: the checks use the preset's
             offsets = np.asarray(Vehicle().wheel_offsets())
-    offsets = np.sort(np.asarray(offsets, dtype=float))[::-1]  # leading first, rear last
-    speed = scenario.speed
-    v, x_lead = _concrete(speed), _concrete(scenario.x0)
-    check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
-    if x_lead is not None and x_lead + offsets[-1] < track.x_start:
-        raise ValueError(f"x0 must put every wheelset on the track: x0 >= "
-                         f"{track.x_start - offsets[-1]:g} m; got {float(x_lead):g} m")
+    rear = -float(np.min(offsets))
+    v, x_lead = _concrete(speed), _concrete(x0)
+    v = None if v is None else float(v)
+    x_lead = None if x_lead is None else float(x_lead)
     if duration is None:
-        if v is None:
-            raise ValueError("duration must be given when speed is traced (under jit/grad/vmap)")
-        section = scenario.section
-        hi = float(section[1]) if section is not None else float(x_lead)
-        duration = max(1.0, (hi + CLEARANCE - (float(x_lead) + offsets[-1])) / float(v))
+        if v is None or x_lead is None:
+            raise ValueError("duration must be given when speed or x0 is traced "
+                             "(under jit/grad/vmap)")
+        hi = float(section[1]) if section is not None else x_lead
+        duration = max(1.0, (hi + CLEARANCE - (x_lead - rear)) / v)
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
-    if v is not None and x_lead is not None:
-        end = float(x_lead) + float(v) * float(duration)
-        if end > track.x_end:
-            raise ValueError(
-                f"duration: the leading wheelset would leave the track (x = {end:g} m > "
-                f"{track.x_end:g} m); duration must be <= {(track.x_end - float(x_lead)) / float(v):.4g} s"
-            )
-    return int(math.ceil(float(duration) / dt - 1e-9))
+    plan = RunPlan(dt=float(dt), block=int(field_every), duration=float(duration), x0=x_lead,
+                   speed=v, rear=rear, track_start=track.x_start, track_end=track.x_end)
+    return plan.check() if check else plan
 
 
 @functools.partial(jax.jit, static_argnames=("modes", "dt", "n_blocks", "block", "checkpoint"))

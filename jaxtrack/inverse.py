@@ -23,7 +23,7 @@ import optax
 
 from ._pytree import check_range
 from .contact import ExactContact, SmoothContact
-from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, longest_run, run_length, simulate
+from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, plan_run, simulate
 from .modal import ModeCounts
 from .record import Record
 from .scenario import Scenario
@@ -116,17 +116,14 @@ class Experiment:
         return self.x0, self.x0 + self.speed * float(self.record.elapsed[-1]) - self._rear_offset
 
     def _check_on_track(self):
-        tr = self.track
-        if self.x0 - self._rear_offset < tr.x_start:
-            raise ValueError(f"x0 must put every wheelset on the track: x0 >= "
-                             f"{tr.x_start + self._rear_offset:g} m; got {self.x0:g} m")
-        end = self.x0 + self.speed * run_length(self.duration, self.dt)
-        if end > tr.x_end:
-            longest = longest_run(tr, self.x0, self.speed, self.dt) - self.dt
+        plan = plan_run(self.track, self.vehicle, x0=self.x0, speed=self.speed, dt=self.dt,
+                        duration=self.duration, check=False).check_start()
+        if plan.end > plan.track_end:
             raise ValueError(
                 f"the record is too long for the track: the leading wheelset would reach "
-                f"x = {end:.4g} m > {tr.x_end:g} m (track end); at {3.6 * self.speed:g} km/h "
-                f"from x0 = {self.x0:g} m the record may last at most {longest:.4g} s")
+                f"x = {plan.end:.4g} m > {plan.track_end:g} m (track end); at "
+                f"{3.6 * self.speed:g} km/h from x0 = {self.x0:g} m the record may last at "
+                f"most {plan.longest - self.dt:.4g} s")
 
     def check_window(self, window, shortest):
         """Raise unless ``window`` lies in the coverage and is longer than ``shortest`` (m)."""
@@ -251,9 +248,7 @@ def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=DEFAULT_A
     t_start = time.perf_counter()
     say = progress if progress is not None else (lambda *a, **k: None)
     lo, hi = profile.window
-    shortest = (profile.wavelength_bounds[0] if hasattr(profile, "wavelength_bounds")
-                else 2.0 * profile.h)
-    exp.check_window((lo, hi), shortest)
+    exp.check_window((lo, hi), profile.shortest)
     check_range("max_iter", max_iter, 1)
     check_range("adam_steps", adam_steps, 0)
     loss_p = _loss_fn(exp, profile)
@@ -428,7 +423,8 @@ def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rat
         hi = float(settlement.section[1])
         duration = (hi + CLEARANCE + rear - x0) / speed
         # the model runs one step past the last sample (Experiment.duration)
-        duration = min(duration, longest_run(track, x0, speed, dt) - dt)
+        plan = plan_run(track, vehicle, x0=x0, speed=speed, dt=dt, duration=duration, check=False)
+        duration = min(duration, plan.longest - dt)
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
     section = getattr(settlement, "section", None)
     if section is not None:

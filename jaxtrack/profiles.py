@@ -17,6 +17,7 @@ over the window with a curvature penalty.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 
 import jax
@@ -26,7 +27,7 @@ import numpy as np
 from ._pytree import check_range
 from .settlement import CosineSettlement, FreeFormSettlement, SettlementSum
 
-__all__ = ["CosineProfile", "FreeProfile", "DEFAULT_WAVELENGTH_RANGE", "DEFAULT_NODE_SPACING",
+__all__ = ["AbstractProfile", "CosineProfile", "FreeProfile", "DEFAULT_WAVELENGTH_RANGE", "DEFAULT_NODE_SPACING",
            "DEFAULT_SMOOTHNESS"]
 
 # Settlement wavelengths of practical interest on high-speed lines run from a few
@@ -61,8 +62,53 @@ def _check_window(window):
     return lo, hi
 
 
+class AbstractProfile(abc.ABC):
+    """What ``inverse.fit`` needs of a fit profile over ``window`` (lo, hi) m.
+
+    Physical parameters ``p`` (SI, ``n_params`` of them, named ``names``) map to
+    a settlement (``settlement(p)``, a ``settlement.AbstractSettlement``) and,
+    through ``to_physical`` / ``to_unconstrained``, to unconstrained ones the
+    optimiser moves freely (the bounds are built in, never clipped).
+    ``penalty(p)`` is added to the loss; ``grid()`` gives multi-start points
+    (n, n_params); ``describe(p)`` a one-line summary; ``shortest`` (m) the
+    shortest feature it can represent, which the record must cover.
+    """
+
+    window: tuple
+
+    @property
+    @abc.abstractmethod
+    def n_params(self) -> int: ...
+
+    @property
+    @abc.abstractmethod
+    def names(self) -> tuple: ...
+
+    @property
+    @abc.abstractmethod
+    def shortest(self) -> float: ...
+
+    @abc.abstractmethod
+    def to_physical(self, theta): ...
+
+    @abc.abstractmethod
+    def to_unconstrained(self, p): ...
+
+    @abc.abstractmethod
+    def settlement(self, p): ...
+
+    @abc.abstractmethod
+    def penalty(self, p): ...
+
+    @abc.abstractmethod
+    def grid(self): ...
+
+    @abc.abstractmethod
+    def describe(self, p) -> str: ...
+
+
 @dataclasses.dataclass(frozen=True)
-class CosineProfile:
+class CosineProfile(AbstractProfile):
     """A sum of ``count`` cosine settlements (Eq. 19), each inside ``window``."""
 
     window: tuple
@@ -92,6 +138,10 @@ class CosineProfile:
         if self.count == 1:
             return base
         return tuple(f"{n}_{k + 1}" for k in range(self.count) for n in base)
+
+    @property
+    def shortest(self) -> float:
+        return self.wavelength_bounds[0]
 
     @property
     def wavelength_bounds(self):
@@ -160,7 +210,7 @@ class CosineProfile:
 
 
 @dataclasses.dataclass(frozen=True)
-class FreeProfile:
+class FreeProfile(AbstractProfile):
     """Nodal settlement over ``window`` (zero at its ends), penalised by its curvature.
 
     ``p`` holds the settlement (m) at the interior nodes, ``spacing`` apart (as
@@ -198,6 +248,11 @@ class FreeProfile:
     def h(self) -> float:
         lo, hi = _check_window(self.window)
         return (hi - lo) / (self.n_params + 1)
+
+    @property
+    def shortest(self) -> float:
+        """Two node spacings: the shortest dip the nodes can draw."""
+        return 2.0 * self.h
 
     @property
     def names(self) -> tuple:

@@ -1,13 +1,18 @@
 """Subgrade settlement profiles Z_0(x) (m, positive downward).
 
 Each profile is a pytree whose parameters are leaves, so a profile can be
-differentiated, vmapped over and jitted. ``section`` gives the extent of the
-settled region, used to check that it lies on the track.
+differentiated, vmapped over and jitted. ``AbstractSettlement`` is the
+interface a new profile fills in: ``__call__(x)`` (m, z down), ``section``
+(the settled region (lo, hi) m, None for "everywhere", checked to lie on the
+track) and ``shortest`` (m, its shortest feature, which a record must be long
+enough to resolve).
 """
 
 from __future__ import annotations
 
+import abc
 import functools
+import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -15,6 +20,7 @@ import numpy as np
 from ._pytree import _concrete, check_finite, check_positive, check_range, pytree_dataclass, static
 
 __all__ = [
+    "AbstractSettlement",
     "CosineSettlement",
     "SettlementSum",
     "FreeFormSettlement",
@@ -24,8 +30,23 @@ __all__ = [
 ]
 
 
+class AbstractSettlement(abc.ABC):
+    """A settlement profile Z_0(x): see the module docstring."""
+
+    @abc.abstractmethod
+    def __call__(self, x): ...
+
+    @property
+    @abc.abstractmethod
+    def section(self): ...
+
+    @property
+    @abc.abstractmethod
+    def shortest(self) -> float: ...
+
+
 @pytree_dataclass
-class CosineSettlement:
+class CosineSettlement(AbstractSettlement):
     """Paper Eq. 19: ``A/2 (1 - cos(2 pi (x - x_s) / s))`` over one wavelength, 0 elsewhere.
 
     ``centre`` is the middle of the section ``[centre - s/2, centre + s/2]``;
@@ -53,9 +74,13 @@ class CosineSettlement:
     def section(self):
         return (self.centre - 0.5 * self.wavelength, self.centre + 0.5 * self.wavelength)
 
+    @property
+    def shortest(self):
+        return self.wavelength
+
 
 @pytree_dataclass
-class SettlementSum:
+class SettlementSum(AbstractSettlement):
     """The sum of several profiles."""
 
     parts: tuple
@@ -75,9 +100,13 @@ class SettlementSum:
         lo, hi = self.section
         return 0.5 * (lo + hi)
 
+    @property
+    def shortest(self):
+        return functools.reduce(jnp.minimum, (p.shortest for p in self.parts))
+
 
 @pytree_dataclass
-class FreeFormSettlement:
+class FreeFormSettlement(AbstractSettlement):
     """Piecewise-linear settlement over the window ``[start, stop]``.
 
     ``values`` (m) are taken at ``len(values)`` equally spaced interior nodes;
@@ -115,9 +144,14 @@ class FreeFormSettlement:
     def centre(self):
         return 0.5 * (self.start + self.stop)
 
+    @property
+    def shortest(self):
+        """Two node spacings: the shortest dip the nodes can draw."""
+        return 2.0 * (self.stop - self.start) / (np.shape(self.values)[-1] + 1)
+
 
 @pytree_dataclass
-class UniformSettlement:
+class UniformSettlement(AbstractSettlement):
     """The same settlement everywhere, track ends included (a rigid lowering)."""
 
     depth: float = 0.0
@@ -129,6 +163,7 @@ class UniformSettlement:
         return jnp.full(jnp.shape(x), self.depth, dtype=jnp.result_type(self.depth, x))
 
     section = None
+    shortest = math.inf
 
 
 def as_settlement(settlement):

@@ -23,15 +23,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._pytree import check_range
 from .contact import ExactContact
-from .dynamics import (
-    CLEARANCE,
-    DEFAULT_DT,
-    DEFAULT_SPEED,
-    DEFAULT_X0,
-    check_time_step,
-    run_length,
-    simulate,
-)
+from .dynamics import DEFAULT_DT, DEFAULT_SPEED, DEFAULT_X0, check_time_step, plan_run, simulate
 from .metrics import unloading_rate, unsupported_length
 from .modal import ModeCounts
 from .scenario import Scenario
@@ -124,18 +116,14 @@ def sweep(
     contact = ExactContact() if contact is None else contact
     modes = ModeCounts.for_track(track) if modes is None else modes
     hertz = Hertz.worn(float(vehicle.wheel_radius))
-    offsets = np.asarray(vehicle.wheel_offsets())
-    if duration is None:
-        section_end = centre + 0.5 * wavelengths.max()
-        duration = max(1.0, (section_end + CLEARANCE - (x0 + offsets[-1])) / speeds.min())
+    longest = CosineSettlement(float(amplitudes.max()), float(wavelengths.max()), centre)
+    if duration is None:  # the slowest case over the longest section
+        duration = plan_run(track, vehicle, x0=x0, speed=float(speeds.min()), dt=dt,
+                            section=longest.section, check=False).duration
     # every section on the track, every run on the track, dt stable: checked once, in
     # plain mode, on the extreme cases (the vmapped cases are traced and skip it)
-    check_on_track(CosineSettlement(float(amplitudes.max()), float(wavelengths.max()), centre),
-                   track)
-    end = x0 + speeds.max() * run_length(duration, dt)
-    if end > track.x_end:
-        raise ValueError(f"duration: at {speeds.max() * 3.6:g} km/h the leading wheelset would "
-                         f"leave the track (x = {end:g} m > {track.x_end:g} m)")
+    check_on_track(longest, track)
+    plan_run(track, vehicle, x0=x0, speed=float(speeds.max()), dt=dt, duration=duration)
     check_time_step(Scenario(track, vehicle, CosineSettlement(float(amplitudes.max()),
                                                               float(wavelengths.min()), centre),
                              speed=float(speeds.max()), contact=contact, hertz=hertz, x0=x0),

@@ -56,3 +56,21 @@ def test_static_solve_takes_every_profile():
         r = jt.solve_static(track, s)
         assert bool(r.converged)
         assert float(jnp.max(r.gap)) > 0
+
+
+def test_profiles_fill_in_the_settlement_interface():
+    """Every profile is an AbstractSettlement with a section and its shortest feature."""
+    from jaxtrack.profiles import AbstractProfile, CosineProfile, FreeProfile
+
+    cos = jt.CosineSettlement(0.01, 8.0, 70.0)
+    free = jt.FreeFormSettlement(jnp.zeros(9), start=60.0, stop=80.0)  # nodes 2 m apart
+    both = jt.SettlementSum((cos, jt.CosineSettlement(0.005, 12.0, 90.0)))
+    for profile, shortest in ((cos, 8.0), (free, 4.0), (both, 8.0),
+                              (jt.UniformSettlement(0.0), float("inf"))):
+        assert isinstance(profile, jt.settlement.AbstractSettlement)
+        assert float(profile.shortest) == pytest.approx(shortest)
+    assert both.section == (66.0, 96.0)
+    # fit profiles: the shortest wavelength allowed, or two node spacings
+    assert CosineProfile((20.0, 60.0)).shortest == 3.0
+    free_fit = FreeProfile((20.0, 60.0), spacing=2.0)
+    assert isinstance(free_fit, AbstractProfile) and free_fit.shortest == pytest.approx(4.0)
