@@ -14,6 +14,9 @@ subgrade and the settlement moved into the rail irregularity (Eq. 16).
 from __future__ import annotations
 
 import dataclasses
+import math
+
+import numpy as np
 
 from ._pytree import pytree_dataclass
 from .contact import Bilateral, ExactContact
@@ -42,7 +45,7 @@ class Scenario:
     """
 
     track: Track = Track()
-    vehicle: Vehicle = Vehicle()
+    vehicle: AbstractVehicle = Vehicle()
     settlement: object = UniformSettlement(0.0)
     speed: float = DEFAULT_SPEED
     contact: object = ExactContact()
@@ -91,10 +94,6 @@ def layout_for(vehicle, wavelength: float, centre: float = 70.0):
     shift forward until the rear wheelset starts ``REAR_MARGIN`` onto the track, and the
     track grows until the whole run (the rear wheelset 20 m past the section) fits.
     """
-    import math
-
-    import numpy as np
-
     base = Track()
     rear = -float(np.min(np.asarray(vehicle.wheel_offsets())))
     shift = max(0.0, base.x_start + rear + REAR_MARGIN - DEFAULT_X0)
