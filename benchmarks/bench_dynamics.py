@@ -59,16 +59,18 @@ def measure(numpy_steps):
     # numpy: same model, same step
     m = _Model(scenario, modes, 1e-4)
     X = np.asarray(_initial_state(scenario, modes=modes)[0])
-    P = {k: np.asarray(getattr(m, k)) for k in ("Phi_r", "Phi_b", "Xs", "w2_r", "w2_s", "w2_b",
-                                                  "grav_r", "grav_s", "grav_b", "z0", "offsets")}
+    tm = m.tm
+    P = {k: np.asarray(getattr(tm, k)) for k in ("Phi_r", "Phi_b", "Xs", "w2_r", "w2_s", "w2_b",
+                                                   "grav_r", "grav_s", "grav_b")}
+    P.update(z0=np.asarray(m.z0), offsets=np.asarray(m.offsets))
     k1, c1 = float(track.fastener_stiffness), float(track.fastener_damping)
     k2, c2 = float(track.mortar_stiffness), float(track.mortar_damping)
     k3, c3 = float(track.subgrade_stiffness), float(track.subgrade_damping)
     G = float(m.hertz.G)
-    nr, ns, nb, n = m.nr, m.ns, m.nb, m.n
-    fl, sbn = m.fast_local, track.geometry.slab_base_node
+    nr, ns, nb, n = tm.nr, tm.ns, tm.nb, tm.n
+    fl, sbn = tm.fast_local, track.geometry.slab_base_node
     L, x_start, v = track.length, track.x_start, 300 / 3.6
-    norm = float(m.rail_norm)
+    norm = float(tm.rail_norm)
     veh_g, veh_M = np.asarray(m.veh_gravity), np.asarray(m.veh_matrix)
 
     def accel(X, V, i):

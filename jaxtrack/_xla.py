@@ -1,4 +1,6 @@
-"""A workaround for a deadlock in XLA's CPU runtime, applied before JAX starts its backend.
+"""What XLA's CPU runtime asks of us: a deadlock workaround, and slices for regular indices.
+
+The deadlock workaround is applied before JAX starts its backend.
 
 With jaxlib 0.10 on CPU, vmapped batches of this model (static solve with its
 while loops and LAPACK calls, then the integrator) hang at random on a later
@@ -16,6 +18,8 @@ from __future__ import annotations
 
 import os
 import warnings
+
+import numpy as np
 
 FLAG = "xla_cpu_enable_concurrency_optimized_scheduler"
 
@@ -36,3 +40,12 @@ def avoid_cpu_scheduler_deadlock() -> None:
         )
         return
     os.environ["XLA_FLAGS"] = f"{flags} --{FLAG}=false".strip()
+
+
+def as_slice(idx):
+    """A regular index array as a slice (a cheap strided view inside a scan), else the array."""
+    if idx.size > 1:
+        step = idx[1] - idx[0]
+        if step > 0 and np.array_equal(idx, idx[0] + step * np.arange(idx.size)):
+            return slice(int(idx[0]), int(idx[-1]) + 1, int(step))
+    return idx

@@ -62,6 +62,21 @@ def _add_vehicle_arg(p):
                         "see the README) or crh3-table1 (Table 1's dampers as printed)")
 
 
+def _add_cars_arg(p):
+    p.add_argument("--cars", type=int, default=1,
+                   help="a train of this many cars, coupled only through the track, their "
+                        "leading wheelsets 24.775 m apart (CRH3 car length); the track and "
+                        "the section move and lengthen to fit (default 1)")
+
+
+def _train(args):
+    """The --vehicle preset, or a train of --cars of them."""
+    from .vehicle import Train
+
+    check_range("--cars", args.cars, 1)
+    return _vehicle(args) if args.cars == 1 else Train.of(args.cars, _vehicle(args))
+
+
 def _vehicle(args):
     from .vehicle import vehicle_preset
 
@@ -139,7 +154,7 @@ def _cmd_run(args) -> int:
     import jax
     import numpy as np
 
-    from . import Scenario, Train, sample_irregularity, simulate
+    from . import Scenario, sample_irregularity, simulate
     from .plotting import (
         plot_force_maps,
         plot_rail_snapshots,
@@ -158,8 +173,7 @@ def _cmd_run(args) -> int:
 
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    check_range("--cars", args.cars, 1)
-    vehicle = _vehicle(args) if args.cars == 1 else Train.of(args.cars, _vehicle(args))
+    vehicle = _train(args)
     track, settlement, law, static = _static_case(args, vehicle)
     _, x0, _ = layout_for(vehicle, args.wavelength_m, args.centre_m)
     summary = {"static": static_summary(static), "dynamic": {}}
@@ -260,7 +274,7 @@ def _cmd_sweep(args) -> int:
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = sweep(amplitudes, wavelengths, speeds, centre=args.centre_m,
-                   vehicle=_vehicle(args), chunk_size=args.chunk_size)
+                   vehicle=_train(args), chunk_size=args.chunk_size)
     limits = dict(DEFAULT_LIMITS)
     if args.max_carbody_acc is not None:
         limits[ACC_LIMIT_METRIC] = args.max_carbody_acc
@@ -477,10 +491,7 @@ def main(argv=None) -> int:
                    help="random vertical irregularity (Chinese high-speed PSD); default none")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the irregularity sample")
     _add_vehicle_arg(p)
-    p.add_argument("--cars", type=int, default=1,
-                   help="a train of this many cars, coupled only through the track, their "
-                        "leading wheelsets 24.775 m apart (CRH3 car length); the track and "
-                        "the section move and lengthen to fit (default 1)")
+    _add_cars_arg(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("sweep", help="grid of runs over amplitude x wavelength (x speed)")
@@ -497,6 +508,7 @@ def main(argv=None) -> int:
     p.add_argument("--max-unloading-rate", type=float, default=None,
                    help="limit on wheel unloading rate (default 0.6)")
     _add_vehicle_arg(p)
+    _add_cars_arg(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("synth", help="a synthetic car-body acceleration record (twin experiments)")

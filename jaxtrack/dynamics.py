@@ -29,11 +29,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._pytree import _concrete, check_range, enforce, pytree_dataclass, static
+from ._xla import as_slice
 from .fixed_point import RESULTS, fixed_point
 from .integrator import zhai_integrate, zhai_stability_limit
-from .modal import ModeCounts, free_free_roots, free_free_shapes, sine_shapes
 from .settlement import check_on_track
-from .static import _end_line, solve_static
+from .static import solve_static
 from .vehicle import Vehicle
 
 __all__ = ["DynamicResult", "RunPlan", "simulate", "plan_run", "DEFAULT_X0", "DEFAULT_DT",
@@ -84,7 +84,7 @@ def simulate(
 ) -> DynamicResult:
     """Run ``scenario`` (a ``jaxtrack.Scenario``): its vehicle over its settled track.
 
-    ``modes`` (``ModeCounts``; default ``ModeCounts.for_track``) and ``dt`` (s)
+    ``modes`` (``ModeCounts``; default ``track.default_modes()``) and ``dt`` (s)
     set the resolution; ``duration`` (s) defaults to until the last wheelset is
     20 m past the section, at least 1.0 s; ``field_every`` steps between saved
     space-time fields. For the paper's comparison case run
@@ -99,7 +99,7 @@ def simulate(
     whether the initial state's contact iteration converged.
     """
     track = scenario.track
-    modes = ModeCounts.for_track(track) if modes is None else modes
+    modes = track.default_modes() if modes is None else modes
     check_on_track(scenario.settlement, track)
     check_range("speed", scenario.speed, 0.0, lo_open=True, unit="m/s")
     plan = plan_run(track, scenario.vehicle, x0=scenario.x0, speed=scenario.speed, dt=dt,
@@ -250,15 +250,6 @@ def _unpack_series(rows, vehicle):
     return out
 
 
-def _as_slice(idx):
-    """A regular index array as a slice (cheap strided view), else the array."""
-    if idx.size > 1:
-        step = idx[1] - idx[0]
-        if step > 0 and np.array_equal(idx, idx[0] + step * np.arange(idx.size)):
-            return slice(int(idx[0]), int(idx[-1]) + 1, int(step))
-    return idx
-
-
 @functools.partial(jax.jit, static_argnames=("modes",))
 def _initial_state(scenario, *, modes):
     """The modal model's static equilibrium with the vehicle on it (the time step plays no part)."""
@@ -305,7 +296,12 @@ def _linearised(scenario, X0, *, modes):
 
 
 class _Model:
-    """Everything one step needs, built from the parameters inside a trace."""
+    """The vehicle on the modal track: wheel-rail coupling, one step, the initial state.
+
+    The track's part (state layout, spring forces, modal accelerations) is the
+    family's ``track.modal(modes)``; this class only couples it to the vehicle.
+    Built from the parameters inside a trace.
+    """
 
     def __init__(self, scenario, modes, dt):
         track, vehicle = scenario.track, scenario.vehicle
@@ -314,52 +310,13 @@ class _Model:
         settlement = self.settlement = scenario.settlement
         self.irregularity = scenario.irregularity
         self.contact = scenario.contact
-        geo = self.geo = track.geometry
-        L = track.length
-        n, n2 = geo.x_slab.shape
-        n1 = track.fasteners_per_slab
-        self.n, self.n1, self.n2 = n, n1, n2
-        self.nr, self.ns, self.nb = modes.rail, modes.slab, modes.base
-        g = track.g
-
-        # rail and base: mass-normalised sine modes, shape (points, modes)
-        self.rail_norm = 1.0 / jnp.sqrt(track.rail_mass * L)
-        self.Phi_r = sine_shapes(geo.x_rail - geo.x_start, L, self.nr) * self.rail_norm
-        self.Phi_b = sine_shapes(geo.x_base - geo.x_start, L, self.nb) / jnp.sqrt(track.base_mass * L)
-        k_r = np.arange(1, self.nr + 1)
-        k_b = np.arange(1, self.nb + 1)
-        self.w2_r = track.rail_EI / track.rail_mass * (k_r * np.pi / L) ** 4
-        self.w2_b = track.base_EI / track.base_mass * (k_b * np.pi / L) ** 4
-        # gravity: m g times the integral of the mode; sin integrates to L (1 - cos k pi) / (k pi)
-        sine_int = np.sqrt(2.0) * L * (1.0 - np.cos(k_r * np.pi)) / (k_r * np.pi)
-        self.grav_r = track.rail_mass * g * self.rail_norm * sine_int
-        sine_int_b = np.sqrt(2.0) * L * (1.0 - np.cos(k_b * np.pi)) / (k_b * np.pi)
-        self.grav_b = track.base_mass * g / jnp.sqrt(track.base_mass * L) * sine_int_b
-
-        # slabs: free-free modes at the mortar nodes (the fasteners sit on a subset)
-        ls = track.slab_length
-        ms = track.slab_mass
-        local = geo.x_slab[0] - (geo.slab_centre[0] - 0.5 * ls)
-        self.Xs = jnp.asarray(free_free_shapes(local, ls, self.ns - 2)) / jnp.sqrt(ms * ls)
-        self.fast_local = _as_slice(np.asarray(geo.fastener_slab_node[:n1]))
-        # mortar nodes of slab m are base nodes m * per + first + (0..n2-1): a
-        # padded reshape replaces the gather (and the scatter back), which are
-        # slow inside a CPU scan
-        per = int(round(track.slab_period / track.grid_spacing))
-        first = int(geo.slab_base_node[0])
-        expected = (np.arange(n)[:, None] * per + first + np.arange(n2)[None, :]).ravel()
-        assert np.array_equal(geo.slab_base_node, expected), "unexpected mortar layout"
-        self._per, self._first, self._pad = per, first, n * per - geo.x_base.size
-        beta = np.asarray(free_free_roots(self.ns - 2)) / ls
-        self.w2_s = jnp.concatenate([jnp.zeros(2), track.slab_EI / ms * beta**4])
-        # only rigid translation feels gravity: the elastic modes integrate to zero
-        self.grav_s = jnp.zeros(self.ns).at[0].set(g * jnp.sqrt(ms * ls))
-
-        self.line = _end_line(track, settlement)
-        x_base = jnp.asarray(geo.x_base)
+        self.geo = track.geometry
+        self.tm = track.modal(modes)
+        self.line = track.end_line(settlement)
+        x_base = jnp.asarray(self.geo.x_base)
         self.z0 = settlement(x_base) - self.line(x_base)
         self.offsets = vehicle.wheel_offsets()
-        self.wheel_dofs = _as_slice(np.asarray(vehicle.wheel_dofs))
+        self.wheel_dofs = as_slice(np.asarray(vehicle.wheel_dofs))
         self.body_rows = np.concatenate([vehicle.carbody_dofs, vehicle.pitch_dofs,
                                          vehicle.bogie_dofs])
         # Eq. 9 is affine in (z, v, wheel forces): one (n_dof, 2 n_dof + n_wheels) product
@@ -369,14 +326,12 @@ class _Model:
         self.veh_gravity = veh(*zeros)
         self.veh_matrix = jnp.concatenate(jax.jacfwd(veh, argnums=(0, 1, 2))(*zeros), axis=1)
         self.static_wheel_load = vehicle.static_wheel_load
-        self.n_track = self.nr + n * self.ns + self.nb
+        self.n_track = self.tm.n_track
         self.n_vehicle = vehicle.n_dof
 
-    # --- layout of the state vector: rail modes, slab modes (n, ns), base modes, vehicle (10)
+    # --- the state vector: the track's modal coordinates, then the vehicle's
     def split(self, X):
-        a, b = self.nr, self.nr + self.n * self.ns
-        c = b + self.nb
-        return X[:a], X[a:b].reshape(self.n, self.ns), X[b:c], X[c:]
+        return X[:self.n_track], X[self.n_track:]
 
     def mass_vector(self):
         return jnp.concatenate([jnp.ones(self.n_track), self.vehicle.mass_vector()])
@@ -387,74 +342,26 @@ class _Model:
     def irregularity_at(self, x):
         return jnp.zeros_like(x) if self.irregularity is None else self.irregularity(x)
 
-    def rail_shapes_at(self, x):
-        return sine_shapes(x - self.geo.x_start, self.track.length, self.nr) * self.rail_norm
-
-    def _track_forces(self, X, V):
-        """Nodal spring forces (compression positive) from displacement and velocity together.
-
-        States are stacked as rows, (2, modes), and multiplied from the left into
-        (modes, points) shape matrices: on XLA's CPU backend that is ~5x faster
-        than the column layout, (points, modes) @ (modes, 2).
-        """
-        t = self.track
-        qr, T, qb, _ = self.split(X)
-        vr, vT, vb, _ = self.split(V)
-        zr = jnp.stack([qr, vr]) @ self.Phi_r.T  # (2, N): displacement, velocity
-        zs = jnp.stack([T, vT]) @ self.Xs.T  # (2, n, n2)
-        zb = jnp.stack([qb, vb]) @ self.Phi_b.T  # (2, M)
-        d1 = zr - zs[:, :, self.fast_local].reshape(2, -1)
-        f1 = t.fastener_stiffness * d1[0] + t.fastener_damping * d1[1]
-        d2 = zs - self._base_under_slabs(zb)
-        f2 = t.mortar_stiffness * d2[0] + t.mortar_damping * d2[1]
-        gap = zb[0] - self.z0
-        f3 = (t.subgrade_stiffness * self.contact.compression(gap)
-              + t.subgrade_damping * self.contact.engagement(gap) * zb[1])
-        return zr[0], f1, f2, f3
-
-    def _track_accel(self, X, f1, f2, f3, wheel_shapes, wheel_forces):
-        qr, T, qb, _ = self.split(X)
-        Ar = self.grav_r - f1 @ self.Phi_r + wheel_forces @ wheel_shapes - self.w2_r * qr
-        f1_slab = f1.reshape(self.n, self.n1)
-        As = (self.grav_s + f1_slab @ self.Xs[self.fast_local] - f2 @ self.Xs
-              - self.w2_s * T)
-        on_base = self._slabs_onto_base(f2)
-        Ab = self.grav_b + (on_base - f3) @ self.Phi_b - self.w2_b * qb
-        return jnp.concatenate([Ar, As.ravel(), Ab])
-
-    def _base_under_slabs(self, zb):
-        """(..., M) base values -> (..., n, n2) at each slab's mortar nodes."""
-        lead = zb.shape[:-1]
-        padded = jnp.concatenate([zb, jnp.zeros(lead + (self._pad,), zb.dtype)], axis=-1)
-        blocks = padded.reshape(lead + (self.n, self._per))
-        return blocks[..., self._first:self._first + self.n2]
-
-    def _slabs_onto_base(self, f2):
-        """(n, n2) mortar forces -> (M,) nodal loads on the base."""
-        left = self._first
-        right = self._per - self._first - self.n2
-        blocks = jnp.pad(f2, ((0, 0), (left, right)))
-        return blocks.ravel()[:self.geo.x_base.size]
-
     def accel(self, X, V, n):
-        qr, _, _, zv = self.split(X)
-        _, _, _, vv = self.split(V)
-        _, f1, f2, f3 = self._track_forces(X, V)
+        Xt, zv = self.split(X)
+        Vt, vv = self.split(V)
+        forces = self.tm.forces(Xt, Vt, self.z0, self.contact)
+        _, f1, _, f3 = forces
         xw = self.wheel_x(n)
-        shapes = self.rail_shapes_at(xw)
-        rail_w = shapes @ qr + self.line(xw)
+        shapes = self.tm.rail_shapes_at(xw)
+        rail_w = shapes @ Xt[self.tm.rail] + self.line(xw)
         delta = zv[self.wheel_dofs] - rail_w - self.irregularity_at(xw)
         p = self.hertz.force(delta)
-        A_track = self._track_accel(X, f1, f2, f3, shapes, p)
+        A_track = self.tm.accelerations(Xt, forces, shapes, p)
         A_veh = self.veh_gravity + self.veh_matrix @ jnp.concatenate([zv, vv, p])
         # one row per step, not one buffer per series: each stacked output is
-        # its own kernel inside the scan (column layout: _SERIES)
+        # its own kernel inside the scan (column layout: _series_layout)
         out = jnp.concatenate([xw, p, A_veh[self.body_rows], rail_w,
                                jnp.max(f1)[None], jnp.max(f3)[None]])
         return jnp.concatenate([A_track, A_veh]), out
 
     def fields(self, X, V, n):
-        zr, f1, _, f3 = self._track_forces(X, V)
+        zr, f1, _, f3 = self.tm.forces(self.split(X)[0], self.split(V)[0], self.z0, self.contact)
         return {"rail": zr + self.line(jnp.asarray(self.geo.x_rail)), "fastener": f1,
                 "subgrade": f3}
 
@@ -462,15 +369,15 @@ class _Model:
     def initial_state(self):
         xw = self.wheel_x(0)
         p0 = self.vehicle.static_wheel_loads()
-        shapes = self.rail_shapes_at(xw)
+        shapes = self.tm.rail_shapes_at(xw)
         # the flexibility solve supplies the contact set to start from; throw=False:
         # simulate() has checked the parameters already
         flex = solve_static(self.track, self.settlement, contact=self.contact, rail_loads_x=xw,
                             rail_loads=p0, throw=False)
         g_start = jax.lax.stop_gradient(flex.z_base - flex.settlement)
         q, result = self._modal_static(shapes, p0, g_start)
-        qr = q[:self.nr]
-        seats = shapes @ qr + self.line(xw) + self.irregularity_at(xw) + self.hertz.compression(p0)
+        seats = (shapes @ q[self.tm.rail] + self.line(xw) + self.irregularity_at(xw)
+                 + self.hertz.compression(p0))
         return jnp.concatenate([q, self.vehicle.static_state(seats)]), result
 
     def _modal_static(self, wheel_shapes, p0, g_start, max_iter=50):
@@ -478,29 +385,30 @@ class _Model:
 
         Returns the modal track state and the ``RESULTS`` code of the contact iteration.
         """
+        tm = self.tm
         zero = jnp.zeros(self.n_track)
-        zeros_v = jnp.zeros(self.n_track + self.n_vehicle)
+        no_subgrade = jnp.zeros_like(self.z0)
 
         def linear_part(q):  # everything but the subgrade springs
-            X = jnp.concatenate([q, jnp.zeros(self.n_vehicle)])
-            _, f1, f2, _ = self._track_forces(X, zeros_v)
-            return self._track_accel(X, f1, f2, jnp.zeros_like(self.z0), wheel_shapes, p0)
+            _, f1, f2, _ = tm.forces(q, zero, self.z0, self.contact)
+            return tm.accelerations(q, (None, f1, f2, no_subgrade), wheel_shapes, p0)
 
         rhs0 = linear_part(zero)
         K = -jax.jacfwd(linear_part)(zero)  # the linear part is affine in q
-        base = slice(self.nr + self.n * self.ns, self.n_track)
+        sub = tm.subgrade
 
         def step(g, params):
             K, rhs0, Phi_b, z0, k3, contact = params
             h, r = contact.linearise(g)
-            A = K.at[base, base].add(k3 * (Phi_b.T * h[None, :]) @ Phi_b)
-            b = rhs0.at[base].add(k3 * Phi_b.T @ (h * z0 - r))
+            A = K.at[sub, sub].add(k3 * (Phi_b.T * h[None, :]) @ Phi_b)
+            b = rhs0.at[sub].add(k3 * Phi_b.T @ (h * z0 - r))
             q = jnp.linalg.solve(A, b)
-            return Phi_b @ q[base] - z0, q
+            return Phi_b @ q[sub] - z0, q
 
         def close(new, old):
             return jnp.max(jnp.abs(new - old)) <= 1e-12 + 1e-9 * jnp.max(jnp.abs(new))
 
-        params = (K, rhs0, self.Phi_b, self.z0, self.track.subgrade_stiffness, self.contact)
+        params = (K, rhs0, tm.subgrade_shapes, self.z0, self.track.subgrade_stiffness,
+                  self.contact)
         sol = fixed_point(step, g_start, params, close=close, max_iter=max_iter)
         return sol.aux, sol.result

@@ -26,7 +26,7 @@ from .contact import ExactContact
 from .dynamics import DEFAULT_DT, DEFAULT_SPEED, DEFAULT_X0, check_time_step, plan_run, simulate
 from .metrics import unloading_rate, unsupported_length
 from .modal import ModeCounts
-from .scenario import Scenario
+from .scenario import Scenario, layout_for
 from .settlement import CosineSettlement, check_on_track
 from .static import solve_static
 from .track import Track
@@ -92,7 +92,7 @@ def sweep(
     vehicle: Vehicle | None = None,
     centre: float = 70.0,
     contact=None,
-    x0: float = DEFAULT_X0,
+    x0: float | None = None,
     duration: float | None = None,
     dt: float = DEFAULT_DT,
     modes: ModeCounts | None = None,
@@ -101,6 +101,12 @@ def sweep(
     progress: Callable[[str], None] | None = print,
 ) -> SweepResult:
     """Run every (speed, wavelength, amplitude) case (SI: m, m, m/s).
+
+    ``vehicle`` is a ``Vehicle`` (default CRH3) or a ``Train``; metrics are taken
+    over all its wheels and cars. Without a ``track``, the paper's layout is used,
+    moved and lengthened for the vehicle as ``scenario.layout_for`` does (a single
+    car: the 150 m track with a slab centred on ``centre``, x0 = 32.5 m); for a
+    train the section centre moves forward with it.
 
     ``duration`` defaults to the longest any case needs (slowest speed, longest
     wavelength: the last wheelset 20 m past the section, at least 1 s), so all
@@ -111,8 +117,11 @@ def sweep(
     amplitudes = _axis("amplitudes", amplitudes, lo=0.0, unit="m")
     wavelengths = _axis("wavelengths", wavelengths, lo=0.0, lo_open=True, unit="m")
     speeds = _axis("speeds", speeds, lo=0.0, lo_open=True, unit="m/s")
-    track = Track().centred_on(centre) if track is None else track
     vehicle = Vehicle() if vehicle is None else vehicle
+    if track is None:  # the paper's layout, lengthened for a train (scenario.layout_for)
+        track, x_layout, centre = layout_for(vehicle, float(wavelengths.max()), centre)
+        x0 = x_layout if x0 is None else x0
+    x0 = DEFAULT_X0 if x0 is None else x0
     contact = ExactContact() if contact is None else contact
     modes = ModeCounts.for_track(track) if modes is None else modes
     hertz = Hertz.worn(float(vehicle.wheel_radius))

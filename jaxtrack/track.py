@@ -9,15 +9,19 @@ lists each with its source, and the README repeats the table.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import functools
 from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
+from . import _crts1
 from ._pytree import check_positive, check_range, pytree_dataclass, static
+from .modal import ModeCounts
 
-__all__ = ["Track", "TrackGeometry", "ASSUMED"]
+__all__ = ["AbstractTrack", "Track", "TrackGeometry", "ASSUMED"]
 
 # Every number below that Table 2 does not give, with where it comes from.
 ASSUMED = {
@@ -49,8 +53,75 @@ class TrackGeometry(NamedTuple):
     slab_base_node: np.ndarray  # (n_slabs * N2,) index into x_base under each mortar node
 
 
+class AbstractTrack(abc.ABC):
+    """What the static and dynamic stages need of a track family (SI, z down).
+
+    A family has a rail on top and a bottom layer on the tensionless Winkler
+    subgrade (``subgrade_stiffness``, ``subgrade_damping`` per spring, at
+    ``geometry.x_base``); both are simply supported at ``x_start``/``x_end``,
+    where the settlement's end line (``end_line``) sits. Between them, anything.
+
+    * static stage: ``static_operators`` condenses everything above the
+      subgrade onto its nodes; ``static_fields`` unpacks a solution into the
+      ``StaticResult`` layer fields; ``rail_deflection_at``,
+      ``base_deflection_at`` read the solution off anywhere;
+    * dynamic stage: ``modal(modes)`` is the track in modal coordinates
+      (``jaxtrack._crts1.ModalTrack`` is the worked example: state layout,
+      spring forces, modal accelerations, rail shapes under the wheels), and
+      ``default_modes()`` the mode counts used when none are given.
+
+    Layout-only parts are static and cached per layout, so each trace reuses them.
+    """
+
+    x_start: float  # m
+    g: float
+    subgrade_stiffness: float
+    subgrade_damping: float
+
+    @property
+    @abc.abstractmethod
+    def geometry(self): ...
+
+    @property
+    @abc.abstractmethod
+    def x_end(self) -> float: ...
+
+    @property
+    def length(self) -> float:
+        return self.x_end - self.x_start
+
+    @abc.abstractmethod
+    def static_operators(self, load_x, load_p):
+        """``_crts1.StaticOperators`` for rail point loads ``load_p`` (N) at ``load_x`` (m)."""
+
+    @abc.abstractmethod
+    def static_fields(self, contact, ops, z_b, z0, line, load_x, load_p) -> dict:
+        """``StaticResult`` layer fields from the subgrade-node solution ``z_b`` (m,
+        relative to ``line``) over the settlement ``z0`` (same frame)."""
+
+    @abc.abstractmethod
+    def rail_deflection_at(self, result, x): ...
+
+    @abc.abstractmethod
+    def base_deflection_at(self, result, x): ...
+
+    @abc.abstractmethod
+    def modal(self, modes):
+        """The track in modal coordinates with ``modes`` (built inside the caller's trace)."""
+
+    @abc.abstractmethod
+    def default_modes(self): ...
+
+    def end_line(self, settlement):
+        """The straight line through ``settlement`` at the track ends (where the supports sit)."""
+        x0, length = self.x_start, self.length
+        d_left = settlement(jnp.asarray(x0))
+        d_right = settlement(jnp.asarray(self.x_end))
+        return lambda x: d_left + (d_right - d_left) * (x - x0) / length
+
+
 @pytree_dataclass
-class Track:
+class Track(AbstractTrack):
     """CRTS I slab track, half track under one rail. SI units, z positive downward.
 
     Physical values are pytree leaves (differentiable); counts and the
@@ -161,11 +232,32 @@ class Track:
 
     @property
     def geometry(self) -> TrackGeometry:
-        return _geometry(
-            self.n_slabs, float(self.x_start), float(self.slab_period), float(self.slab_length),
-            self.fasteners_per_slab, float(self.fastener_spacing), self.mortar_per_slab,
-            float(self.grid_spacing),
-        )
+        return _geometry(*self._geometry_key)
+
+    @property
+    def _geometry_key(self) -> tuple:
+        return (self.n_slabs, float(self.x_start), float(self.slab_period),
+                float(self.slab_length), self.fasteners_per_slab, float(self.fastener_spacing),
+                self.mortar_per_slab, float(self.grid_spacing))
+
+    # --- the family interface (implemented in jaxtrack._crts1)
+    def static_operators(self, load_x, load_p):
+        return _crts1.static_operators(self, load_x, load_p)
+
+    def static_fields(self, contact, ops, z_b, z0, line, load_x, load_p):
+        return _crts1.static_fields(self, contact, ops, z_b, z0, line, load_x, load_p)
+
+    def rail_deflection_at(self, result, x):
+        return _crts1.rail_deflection_at(self, result, x)
+
+    def base_deflection_at(self, result, x):
+        return _crts1.base_deflection_at(self, result, x)
+
+    def modal(self, modes) -> _crts1.ModalTrack:
+        return _crts1.ModalTrack(self, modes)
+
+    def default_modes(self) -> ModeCounts:
+        return ModeCounts.for_track(self)
 
     def centred_on(self, x: float) -> Track:
         """This track shifted by less than half a slab so that a slab is centred on ``x``."""

@@ -106,6 +106,8 @@ def test_sweep_command(tmp_path, capsys):
 def test_sweep_command_bad_grid(tmp_path, capsys):
     assert main(["sweep", "--wavelength-m", "5:40", "--out", str(tmp_path)]) == 2
     assert "--wavelength-m must be START:STOP:COUNT" in capsys.readouterr().err
+    assert main(["sweep", "--cars", "0", "--out", str(tmp_path)]) == 2
+    assert "--cars must lie in [1, inf); got 0" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -126,3 +126,19 @@ def test_repeated_batches_do_not_hang():
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
                          timeout=300, check=True)
     assert out.stdout.strip().endswith("done")
+
+
+def test_a_train_sweeps_on_its_own_layout():
+    """A train without a track: the paper's layout moved and lengthened for it (layout_for),
+    and each row is the train's single run there."""
+    from jaxtrack.scenario import layout_for
+
+    train = jt.Train.of(2)
+    res = sweep([0.010], [10.0], SPEEDS, vehicle=train, duration=0.06, progress=None)
+    track, x0, centre = layout_for(train, 10.0, 70.0)
+    assert centre > 70.0 and track.n_slabs > jt.Track().n_slabs  # moved, lengthened
+    r = run(track, train, jt.CosineSettlement(0.010, 10.0, centre), x0=x0, duration=0.06)
+    assert res.metrics["max_wheel_force"].item() == pytest.approx(float(jnp.max(r.wheel_force)),
+                                                                  rel=1e-7)
+    assert res.metrics["max_carbody_acc_bogie"].item() == pytest.approx(
+        float(jnp.max(jnp.abs(r.carbody_acc_bogie))), rel=1e-7)

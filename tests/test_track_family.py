@@ -1,0 +1,99 @@
+"""The track-family interface: the static and dynamic stages ask a track for nothing else."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxtrack as jt
+from jaxtrack import _crts1
+from jaxtrack._pytree import pytree_dataclass
+from jaxtrack.track import AbstractTrack
+
+SETTLED = jt.CosineSettlement(0.010, 10.0, 70.0)
+MODES = jt.ModeCounts(rail=120, slab=6, base=60)
+
+
+@pytree_dataclass
+class Wrapped(AbstractTrack):
+    """A family that only forwards the interface: a stage reaching past it fails here."""
+
+    inner: jt.Track
+
+    x_start = property(lambda self: self.inner.x_start)
+    x_end = property(lambda self: self.inner.x_end)
+    geometry = property(lambda self: self.inner.geometry)
+    g = property(lambda self: self.inner.g)
+    subgrade_stiffness = property(lambda self: self.inner.subgrade_stiffness)
+    subgrade_damping = property(lambda self: self.inner.subgrade_damping)
+
+    def static_operators(self, load_x, load_p):
+        return self.inner.static_operators(load_x, load_p)
+
+    def static_fields(self, contact, ops, z_b, z0, line, load_x, load_p):
+        return self.inner.static_fields(contact, ops, z_b, z0, line, load_x, load_p)
+
+    def rail_deflection_at(self, result, x):
+        return _crts1.rail_deflection_at(self.inner, result, x)
+
+    def base_deflection_at(self, result, x):
+        return _crts1.base_deflection_at(self.inner, result, x)
+
+    def modal(self, modes):
+        return self.inner.modal(modes)
+
+    def default_modes(self):
+        return self.inner.default_modes()
+
+
+def test_an_incomplete_family_cannot_be_built():
+    class NoModal(AbstractTrack):
+        x_end = 1.0
+        geometry = None
+
+        def static_operators(self, load_x, load_p): ...
+        def static_fields(self, *args): ...
+        def rail_deflection_at(self, result, x): ...
+        def base_deflection_at(self, result, x): ...
+        def default_modes(self): ...
+
+    with pytest.raises(TypeError, match="modal"):
+        NoModal()
+    assert isinstance(jt.Track(), AbstractTrack)
+
+
+def test_static_stage_uses_only_the_interface():
+    track = jt.Track()
+    a = jt.solve_static(track, SETTLED)
+    b = jt.solve_static(Wrapped(track), SETTLED)
+    for name in ("z_rail", "z_slab", "z_base", "subgrade_force", "end_reactions"):
+        np.testing.assert_array_equal(np.asarray(getattr(b, name)), np.asarray(getattr(a, name)))
+    x = jnp.linspace(20.0, 120.0, 9)
+    np.testing.assert_array_equal(np.asarray(jt.rail_deflection_at(b, x)),
+                                  np.asarray(jt.rail_deflection_at(a, x)))
+    np.testing.assert_array_equal(np.asarray(jt.base_deflection_at(b, x)),
+                                  np.asarray(jt.base_deflection_at(a, x)))
+
+
+def test_dynamic_stage_uses_only_the_interface():
+    track = jt.Track()
+    kw = dict(modes=MODES, duration=0.05)
+    a = jt.simulate(jt.Scenario(track, jt.Vehicle(), SETTLED, x0=60.0), **kw)
+    b = jt.simulate(jt.Scenario(Wrapped(track), jt.Vehicle(), SETTLED, x0=60.0), **kw)
+    np.testing.assert_allclose(np.asarray(b.wheel_force), np.asarray(a.wheel_force), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(b.carbody_acc), np.asarray(a.carbody_acc), rtol=1e-12,
+                               atol=1e-15)
+
+
+def test_modal_layout_is_built_once_per_layout_and_reused():
+    _crts1._layout.cache_clear()
+    soft = jt.Track(fastener_stiffness=2.0e7, rail_mass=55.0)
+    stiff = jt.Track(fastener_stiffness=4.0e7)
+    m1, m2 = soft.modal(MODES), stiff.modal(MODES)
+    info = _crts1._layout.cache_info()
+    assert (info.misses, info.hits) == (1, 1)
+    assert m1._lay is m2._lay  # the same read-only arrays
+    # the physical values still enter: the rail modes are mass-normalised per track
+    ratio = np.asarray(m1.Phi_r) / np.asarray(m2.Phi_r)
+    np.testing.assert_allclose(ratio[np.isfinite(ratio)], np.sqrt(60.64 / 55.0), rtol=1e-12)
+    jt.Track(n_slabs=31).modal(MODES)  # another layout is another entry
+    assert _crts1._layout.cache_info().misses == 2
