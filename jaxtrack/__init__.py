@@ -8,6 +8,7 @@ from .fixed_point import RESULTS
 from .inverse import Experiment, FitResult, fit, synthesize
 from .irregularity import Irregularity, IrregularitySum, sample_irregularity
 from .modal import ModeCounts
+from .noise import NoiseModel
 from .profiles import CosineProfile, FreeProfile
 from .record import Record, read_record, write_record
 from .scenario import Scenario
@@ -44,6 +45,7 @@ __all__ = [
     "RESULTS",
     "Scenario",
     "ModeCounts",
+    "NoiseModel",
     "check_time_step",
     "sample_irregularity",
     "simulate",

@@ -15,7 +15,7 @@ from ._pytree import check_range
 # constants only: importing these modules starts no JAX computation
 from .contact import DEFAULT_SMOOTH_WIDTH
 from .dynamics import DEFAULT_SPEED, DEFAULT_X0
-from .inverse import DEFAULT_ADAM_STEPS, DEFAULT_MAX_ITER, DEFAULT_RATE
+from .inverse import DEFAULT_ADAM_STEPS, DEFAULT_MAX_ITER, DEFAULT_RATE, NOISE_MODELS
 from .profiles import DEFAULT_NODE_SPACING, DEFAULT_SMOOTHNESS, DEFAULT_WAVELENGTH_RANGE
 from .resolution import RESOLUTIONS
 from .settlement import CosineSettlement
@@ -330,6 +330,10 @@ def _add_model_args(p):
     p.add_argument("--track-slabs", type=int, default=default.n_slabs,
                    help=f"track length in slabs of {default.slab_period:g} m, from x = "
                         f"{default.x_start:g} m (default {default.n_slabs}: {default.length:g} m)")
+    p.add_argument("--slab-joint-m", type=float, default=None,
+                   help="a slab joint's position in the record's coordinates (m): the model's "
+                        f"slabs are laid from it (default: joints at {default.x_start:g} + "
+                        f"{default.slab_period:g} k m, a slab centred at 70 m)")
     p.add_argument("--sensor-offset-m", type=float, default=0.0,
                    help="accelerometer position ahead of the car-body centre (m; default 0, "
                         "the centre; +8.75 is above the front bogie)")
@@ -340,6 +344,8 @@ def _model(args):
     from .resolution import model_resolution
 
     track = Track(n_slabs=args.track_slabs)
+    if args.slab_joint_m is not None:
+        track = track.with_joint_at(args.slab_joint_m)
     modes, dt = model_resolution(track, args.resolution)
     return track, modes, dt
 
@@ -378,11 +384,13 @@ def _cmd_synth(args) -> int:
                         duration=args.duration_s, rate=args.rate_hz, noise=args.noise,
                         irregularity=irregularity, track=track, vehicle=_vehicle(args),
                         modes=modes, dt=dt, contact=contact_law(args.contact, args.smooth_width_mm * 1e-3),
-                        sensor_offset=args.sensor_offset_m, with_position=not args.no_position)
+                        sensor_offset=args.sensor_offset_m, with_position=not args.no_position,
+                        acceleration=-args.braking_m_s2)
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_record(out, record)
-    print(f"synthetic record: {len(parts)} cosine(s), {args.speed_kmh:g} km/h, noise "
+    braking = f" braking at {args.braking_m_s2:g} m/s^2," if args.braking_m_s2 else ""
+    print(f"synthetic record: {len(parts)} cosine(s), {args.speed_kmh:g} km/h at x0,{braking} noise "
           f"{args.noise:g} x RMS, irregularity {args.irregularity}, {record.n} samples at "
           f"{args.rate_hz:g} Hz over {record.elapsed[-1]:.3f} s; peak |acc| "
           f"{np.abs(record.acc).max():.4g} m/s^2")
@@ -410,6 +418,11 @@ def _range(spec, option):
     return float(values[0]), float(values[1])
 
 
+def _speeds(exp) -> str:
+    lo, hi = (KMH * v for v in exp.speed_range)
+    return f"{lo:.4g} km/h" if hi - lo < 0.05 else f"{lo:.4g}-{hi:.4g} km/h"
+
+
 def _cmd_fit(args) -> int:
     from .contact import SmoothContact
     from .inverse import Experiment, fit
@@ -418,41 +431,56 @@ def _cmd_fit(args) -> int:
     from .summary import write_fit
 
     kind, count = _parse_profile(args.profile)
-    record = read_record(args.record)
     track, modes, dt = _model(args)
-    speed = None if args.speed_kmh is None else args.speed_kmh / KMH
-    x0 = args.x0_m
-    if record.position is None:
-        assumed = []
-        if speed is None:
-            speed = DEFAULT_SPEED
-            assumed.append(f"{KMH * DEFAULT_SPEED:g} km/h (--speed-kmh)")
-        if x0 is None:
-            x0 = DEFAULT_X0
-            assumed.append(f"x0 = {DEFAULT_X0:g} m (--x0-m)")
-        if assumed:
-            # the fitted wavelength and centre scale with these: say so
-            print(f"note: {record.source} has no position_m column; assuming "
-                  f"{' and '.join(assumed)}")
     band = None if args.band_hz is None else _range(args.band_hz, "--band-hz")
+    if band is not None and args.noise != "white":
+        raise ValueError("--band-hz needs --noise white: the correlated noise model whitens "
+                         "the full record")
     check_width = args.smooth_width_mm
     if not check_width > 0:
         raise ValueError(f"--smooth-width-mm must lie in (0, inf) mm; got {check_width:g}")
-    exp = Experiment.from_record(record, speed=speed, x0=x0, track=track,
-                                 vehicle=_vehicle(args), modes=modes, dt=dt,
-                                 contact=SmoothContact(1e-3 * args.smooth_width_mm),
-                                 sensor_offset=args.sensor_offset_m, band=band)
-    window = exp.coverage if args.window_m is None else _range(args.window_m, "--window-m")
+    passes = []
+    for path in args.record:  # several records: passes over the same section, one settlement
+        record = read_record(path)
+        speed = None if args.speed_kmh is None else args.speed_kmh / KMH
+        x0 = args.x0_m
+        if record.position is None:
+            assumed = []
+            if speed is None:
+                speed = DEFAULT_SPEED
+                assumed.append(f"{KMH * DEFAULT_SPEED:g} km/h (--speed-kmh)")
+            if x0 is None:
+                x0 = DEFAULT_X0
+                assumed.append(f"x0 = {DEFAULT_X0:g} m (--x0-m)")
+            if assumed:
+                # the fitted wavelength and centre scale with these: say so
+                print(f"note: {record.source} has no position_m column; assuming "
+                      f"{' and '.join(assumed)}")
+        passes.append(Experiment.from_record(
+            record, speed=speed, x0=x0, track=track, vehicle=_vehicle(args), modes=modes, dt=dt,
+            contact=SmoothContact(1e-3 * args.smooth_width_mm),
+            sensor_offset=args.sensor_offset_m, band=band))
+    if args.window_m is None:  # what every pass covers
+        window = (max(e.coverage[0] for e in passes), min(e.coverage[1] for e in passes))
+    else:
+        window = _range(args.window_m, "--window-m")
     waves = _range(args.wavelength_range_m, "--wavelength-range-m")
     shortest = 2.0 * args.node_spacing_m if kind == "free" else waves[0]
-    exp.check_window(window, shortest)  # before the profile: its own checks say less
+    for e in passes:  # before the profile: its own checks say less
+        try:
+            e.check_window(window, shortest)
+        except ValueError as err:
+            raise ValueError(f"{e.record.source}: {err}" if len(passes) > 1 else str(err)) \
+                from None
     if kind == "free":
         profile = FreeProfile(window, spacing=args.node_spacing_m, smoothness=args.smoothness_m)
     else:
         profile = CosineProfile(window, count=count, wavelength_range=waves)
-    print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s, "
-          f"{KMH * exp.speed:.4g} km/h, x0 = {exp.x0:.4g} m; fitting {args.profile} over "
-          f"[{window[0]:.4g}, {window[1]:.4g}] m ({profile.n_params} parameters)")
+    for e in passes:
+        print(f"{e.record.source}: {e.record.n} samples over {e.record.elapsed[-1]:.3f} s, "
+              f"{_speeds(e)}, x0 = {e.x0:.4g} m")
+    print(f"fitting {args.profile} over [{window[0]:.4g}, {window[1]:.4g}] m "
+          f"({profile.n_params} parameters) to {len(passes)} record(s), noise {args.noise}")
     start = None
     if args.start is not None:
         start = np.asarray(_floats(args.start, "--start"))
@@ -460,14 +488,16 @@ def _cmd_fit(args) -> int:
         scale = np.array([1e-3, 1.0, 1.0]) if kind == "cosine" else np.array([1e-3])
         if start.size % scale.size == 0:
             start = start * np.tile(scale, start.size // scale.size)
-    result = fit(exp, profile, start=start, max_iter=args.max_iter, adam_steps=args.adam_steps)
+    exp = passes[0] if len(passes) == 1 else passes
+    result = fit(exp, profile, noise=args.noise, start=start, max_iter=args.max_iter,
+                 adam_steps=args.adam_steps)
 
     summary = write_fit(args.out, result, exp, resolution=args.resolution, vehicle=args.vehicle)
     for key in ("amplitude_mm", "wavelength_m", "centre_m"):
         vals, stds = np.atleast_1d(summary[key]), np.atleast_1d(summary[key + "_std"])
         shown = ", ".join(f"{v:.6g}" + ("" if s is None else f" ± {s:.2g}")
                           for v, s in zip(vals, stds))
-        print(f"  {key:14s} {shown}  (± 1 std, noise only)")
+        print(f"  {key:14s} {shown}  (± 1 std: {summary['uncertainty']['short']})")
     extra = " profile.csv," if kind == "free" else ""
     print(f"wrote {args.out}/fit.json,{extra} fit_acceleration.png, fit_profile.png")
     if not result.converged:
@@ -524,6 +554,9 @@ def main(argv=None) -> int:
     p.add_argument("--speed-kmh", type=float, default=KMH * DEFAULT_SPEED, help="train speed (km/h)")
     p.add_argument("--x0-m", type=float, default=DEFAULT_X0,
                    help="leading wheelset position at the first sample (m)")
+    p.add_argument("--braking-m-s2", type=float, default=0.0,
+                   help="constant deceleration (m/s^2; negative: accelerating); --speed-kmh is "
+                        "the speed at the first sample (default 0)")
     p.add_argument("--duration-s", type=float, default=None,
                    help="record length (s; default: until the rear wheelset is 20 m past)")
     p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE, help="sampling rate (Hz)")
@@ -540,7 +573,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="output CSV")
     p.set_defaults(func=_cmd_synth)
     p = sub.add_parser("fit", help="fit a settlement profile to a measured acceleration record")
-    p.add_argument("record", help="CSV with time_s, carbody_acc_m_s2 [, position_m]")
+    p.add_argument("record", nargs="+",
+                   help="CSV with time_s, carbody_acc_m_s2 [, position_m]; several: passes over "
+                        "the same section (each its own kinematics and noise levels), fitted "
+                        "with one settlement")
     p.add_argument("--profile", default="cosine", help="cosine, cosines:K or free")
     p.add_argument("--speed-kmh", type=float, default=None,
                    help=f"train speed (km/h; default {KMH * DEFAULT_SPEED:g}, or from "
@@ -559,8 +595,14 @@ def main(argv=None) -> int:
     p.add_argument("--smoothness-m", type=float, default=DEFAULT_SMOOTHNESS,
                    help=f"free profile: curvature penalty weight (m; default "
                         f"{DEFAULT_SMOOTHNESS:g})")
+    p.add_argument("--noise", choices=NOISE_MODELS, default="correlated",
+                   help="noise model of the record: correlated (default; the car-body response "
+                        "to random track irregularity, from the model and the Chinese HSR PSD, "
+                        "plus white sensor noise, both levels estimated from the record) or "
+                        "white (ordinary least squares)")
     p.add_argument("--band-hz", default=None,
-                   help="LO:HI (Hz): band-pass measured and model before comparing")
+                   help="LO:HI (Hz): band-pass measured and model before comparing "
+                        "(with --noise white)")
     _add_smooth_width_arg(p)
     p.add_argument("--start", default=None,
                    help="start here instead of the multi-start grid: A_mm,S_m,C_m per cosine "

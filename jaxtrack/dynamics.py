@@ -102,9 +102,14 @@ def simulate(
     modes = track.default_modes() if modes is None else modes
     check_on_track(scenario.settlement, track)
     check_range("speed", scenario.speed, 0.0, lo_open=True, unit="m/s")
+    check_range("acceleration", scenario.acceleration, unit="m/s^2")
+    check_range("jerk", scenario.jerk, unit="m/s^3")
     plan = plan_run(track, scenario.vehicle, x0=scenario.x0, speed=scenario.speed, dt=dt,
-                    duration=duration, field_every=field_every, section=scenario.section)
+                    duration=duration, field_every=field_every, section=scenario.section,
+                    acceleration=scenario.acceleration, jerk=scenario.jerk)
     scenario = scenario.replace(speed=jnp.asarray(scenario.speed), x0=jnp.asarray(scenario.x0),
+                                acceleration=jnp.asarray(scenario.acceleration, float),
+                                jerk=jnp.asarray(scenario.jerk, float),
                                 hertz=scenario.wheel_rail)
     scenario, ok = enforce(scenario, throw=throw, also=lambda: check_range(
         "speed", scenario.speed, 0.0, lo_open=True, unit="m/s"))
@@ -114,6 +119,11 @@ def simulate(
         check_time_step(scenario, modes=modes, dt=float(dt), X0=X0)
     return _run(scenario, X0, init_result, modes=modes, dt=float(dt), n_blocks=plan.n_blocks,
                 block=plan.block, checkpoint=checkpoint)
+
+
+def _travel(speed, acceleration, jerk, t):
+    """m the leading wheelset has run at time ``t`` (s)."""
+    return t * (speed + t * (0.5 * acceleration + t * jerk / 6.0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,6 +144,8 @@ class RunPlan:
     rear: float  # m, how far the rear wheelset runs behind the leading one
     track_start: float  # m
     track_end: float  # m
+    acceleration: float = 0.0  # m/s^2
+    jerk: float = 0.0  # m/s^3
 
     @property
     def n_blocks(self) -> int:
@@ -152,7 +164,9 @@ class RunPlan:
     @property
     def end(self) -> float | None:
         """m, the leading wheelset at the last (padded) step."""
-        return None if self.x0 is None or self.speed is None else self.x0 + self.speed * self.covered
+        if self.x0 is None or self.speed is None:
+            return None
+        return self.x0 + _travel(self.speed, self.acceleration, self.jerk, self.covered)
 
     @property
     def longest(self) -> float | None:
@@ -160,7 +174,22 @@ class RunPlan:
         if self.x0 is None or self.speed is None:
             return None
         span = self.dt * self.block
-        return (self.track_end - self.x0) / self.speed // span * span
+        # the first time the leading wheelset reaches the track end (or stops short of it)
+        roots = np.roots([self.jerk / 6.0, 0.5 * self.acceleration, self.speed,
+                          self.x0 - self.track_end])
+        real = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-9 and r.real > 0]
+        t_end = min(real) if real else math.inf
+        t_end = min(t_end, self.stops or math.inf)
+        return t_end // span * span
+
+    @property
+    def stops(self) -> float | None:
+        """s, when the speed would first reach zero (None: never, or not known)."""
+        if self.speed is None:
+            return None
+        roots = np.roots([0.5 * self.jerk, self.acceleration, self.speed])
+        real = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-9 and r.real > 0]
+        return min(real) if real else None
 
     def check_start(self) -> RunPlan:
         """Raise unless every wheelset starts on the track."""
@@ -170,8 +199,16 @@ class RunPlan:
         return self
 
     def check(self) -> RunPlan:
-        """Raise unless every wheelset starts on the track and the leading one stays on it."""
+        """Raise unless every wheelset starts on the track, the leading one stays on it, and
+        the train keeps moving forward."""
         self.check_start()
+        stops = self.stops
+        if stops is not None and stops <= self.covered:
+            raise ValueError(
+                f"acceleration: the train would stop at t = {stops:.4g} s, within the run "
+                f"({self.covered:g} s; speed {self.speed:g} m/s, acceleration "
+                f"{self.acceleration:g} m/s^2, jerk {self.jerk:g} m/s^3); jaxtrack models a "
+                "train moving forward: shorten the run or the braking")
         end = self.end
         if end is not None and end > self.track_end:
             raise ValueError(
@@ -182,7 +219,7 @@ class RunPlan:
 
 
 def plan_run(track, vehicle, *, x0, speed, dt=DEFAULT_DT, duration=None, field_every=FIELD_EVERY,
-             section=None, check=True) -> RunPlan:
+             section=None, check=True, acceleration=0.0, jerk=0.0) -> RunPlan:
     """The ``RunPlan`` of a run (checked unless ``check=False``).
 
     ``duration`` (s) defaults to until the rear wheelset is ``CLEARANCE`` past
@@ -205,8 +242,11 @@ def plan_run(track, vehicle, *, x0, speed, dt=DEFAULT_DT, duration=None, field_e
         hi = float(section[1]) if section is not None else x_lead
         duration = max(1.0, (hi + CLEARANCE - (x_lead - rear)) / v)
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
+    acc, jrk = _concrete(acceleration), _concrete(jerk)
     plan = RunPlan(dt=float(dt), block=int(field_every), duration=float(duration), x0=x_lead,
-                   speed=v, rear=rear, track_start=track.x_start, track_end=track.x_end)
+                   speed=v, rear=rear, track_start=track.x_start, track_end=track.x_end,
+                   acceleration=0.0 if acc is None else float(acc),
+                   jerk=0.0 if jrk is None else float(jrk))
     return plan.check() if check else plan
 
 
@@ -267,7 +307,7 @@ def check_time_step(scenario, *, modes, dt, X0=None):
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     if X0 is None:
         X0, _ = _initial_state(scenario, modes=modes)
-    K, C, m = _linearised(scenario, X0, modes=modes)
+    K, C, m, _ = _linearised(scenario, X0, modes=modes)
     K, C, m = np.asarray(K), np.asarray(C), np.asarray(m)
     s = 1.0 / np.sqrt(m)
     Ks = s[:, None] * K * s[None, :]
@@ -287,12 +327,16 @@ def check_time_step(scenario, *, modes, dt, X0=None):
 
 @functools.partial(jax.jit, static_argnames=("modes",))
 def _linearised(scenario, X0, *, modes):
+    """``K, C, m, B`` of the model linearised at ``X0`` (vehicle standing at x0):
+    m x'' + C x' + K x = B r, r (n_wheels,) m an extra rail irregularity under each wheel."""
     model = _Model(scenario, modes, DEFAULT_DT)
     V0 = jnp.zeros_like(X0)
     m = model.mass_vector()
     KX = jax.jacfwd(lambda X: model.accel(X, V0, 0)[0])(X0)
     CV = jax.jacfwd(lambda V: model.accel(X0, V, 0)[0])(V0)
-    return -m[:, None] * KX, -m[:, None] * CV, m
+    r0 = jnp.zeros(scenario.vehicle.n_wheels)
+    BR = jax.jacfwd(lambda r: model.accel(X0, V0, 0, r)[0])(r0)
+    return -m[:, None] * KX, -m[:, None] * CV, m, m[:, None] * BR
 
 
 class _Model:
@@ -307,6 +351,7 @@ class _Model:
         track, vehicle = scenario.track, scenario.vehicle
         self.track, self.vehicle, self.hertz = track, vehicle, scenario.wheel_rail
         self.speed, self.dt, self.x0 = scenario.speed, dt, scenario.x0
+        self.acceleration, self.jerk = scenario.acceleration, scenario.jerk
         settlement = self.settlement = scenario.settlement
         self.irregularity = scenario.irregularity
         self.contact = scenario.contact
@@ -337,12 +382,15 @@ class _Model:
         return jnp.concatenate([jnp.ones(self.n_track), self.vehicle.mass_vector()])
 
     def wheel_x(self, n):
-        return self.x0 + self.offsets + self.speed * (n * self.dt)
+        return self.x0 + self.offsets + _travel(self.speed, self.acceleration, self.jerk,
+                                                n * self.dt)
 
     def irregularity_at(self, x):
         return jnp.zeros_like(x) if self.irregularity is None else self.irregularity(x)
 
-    def accel(self, X, V, n):
+    def accel(self, X, V, n, extra=None):
+        """Accelerations and the step's output row; ``extra`` (n_wheels,) m adds to the
+        rail irregularity under the wheels (for the linearisation's input matrix)."""
         Xt, zv = self.split(X)
         Vt, vv = self.split(V)
         forces = self.tm.forces(Xt, Vt, self.z0, self.contact)
@@ -351,6 +399,8 @@ class _Model:
         shapes = self.tm.rail_shapes_at(xw)
         rail_w = shapes @ Xt[self.tm.rail] + self.line(xw)
         delta = zv[self.wheel_dofs] - rail_w - self.irregularity_at(xw)
+        if extra is not None:
+            delta = delta - extra
         p = self.hertz.force(delta)
         A_track = self.tm.accelerations(Xt, forces, shapes, p)
         A_veh = self.veh_gravity + self.veh_matrix @ jnp.concatenate([zv, vv, p])

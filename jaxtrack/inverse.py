@@ -6,8 +6,18 @@ loss is ``mean(r^2) / mean(a_meas^2) + penalty``, r the residual: dimensionless,
 1 for a model that predicts nothing. ``fit`` minimises it over a profile's
 unconstrained parameters (``jaxtrack.profiles``): a coarse grid of starts in one
 ``vmap`` batch, the best start warmed up by Adam, then L-BFGS with a zoom line
-search (optax) to gradient or loss tolerance. The uncertainty is the
-Gauss-Newton covariance at the optimum, scaled by the residual variance.
+search (optax) to gradient or loss tolerance.
+
+Noise: by default (``noise="correlated"``) the residual is modelled as the
+car-body response to random track irregularity plus white sensor noise
+(``jaxtrack.noise``): after the least-squares fit above, the two noise levels
+are estimated from its residual by maximum likelihood, and the fit is refined
+by generalised least squares (Levenberg-Marquardt on the whitened residual),
+re-estimating the levels once more. The uncertainty is the Gauss-Newton
+covariance of that generalised least squares problem. ``noise="white"`` stops
+after the first stage and scales the ordinary Gauss-Newton covariance by the
+residual variance, which understates the error whenever the record holds
+irregularity.
 """
 
 from __future__ import annotations
@@ -23,7 +33,7 @@ import optax
 
 from ._pytree import check_range
 from .contact import ExactContact, SmoothContact
-from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, plan_run, simulate
+from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, _travel, plan_run, simulate
 from .modal import ModeCounts
 from .record import Record
 from .scenario import Scenario
@@ -31,11 +41,15 @@ from .settlement import check_on_track
 from .track import Track
 from .vehicle import Vehicle
 
-__all__ = ["Experiment", "FitResult", "fit", "synthesize", "DEFAULT_RATE"]
+__all__ = ["Experiment", "FitResult", "fit", "synthesize", "DEFAULT_RATE", "NOISE_MODELS",
+           "levenberg_marquardt"]
 
 DEFAULT_RATE = 500.0  # Hz, a common sampling rate of car-body accelerometers
 DEFAULT_MAX_ITER = 100  # L-BFGS iterations at most
 DEFAULT_ADAM_STEPS = 15  # Adam warm-up steps before L-BFGS
+NOISE_MODELS = ("correlated", "white")
+DEFAULT_GLS_ROUNDS = 2  # noise-level estimates, each followed by a GLS refinement
+DEFAULT_LM_STEPS = 8  # Levenberg-Marquardt steps per refinement (Gauss-Newton converges in 3-5)
 
 
 def _bandpass(y, rate, band):
@@ -54,7 +68,10 @@ class Experiment:
     ``sensor_offset`` (m, forward +) is where the accelerometer sits on the car
     body relative to its centre (pitch adds ``offset * pitch acceleration``).
     ``band`` (Hz) band-passes both series before they are compared; it needs a
-    uniformly sampled record. Build with ``Experiment.from_record``.
+    uniformly sampled record. The model follows the record's smoothed positions
+    (``Record.kinematics``: speed, x0, acceleration and jerk at the first sample);
+    without positions it runs at the given constant speed. Build with
+    ``Experiment.from_record``.
     """
 
     record: Record
@@ -68,17 +85,24 @@ class Experiment:
     sensor_offset: float = 0.0
     band: tuple | None = None
     irregularity: object = None
+    acceleration: float = 0.0  # m/s^2 of the leading wheelset at the first sample
+    jerk: float = 0.0  # m/s^3
 
     @classmethod
     def from_record(cls, record, *, speed=None, x0=None, track=None, vehicle=None, modes=None,
                     dt=DEFAULT_DT, contact=None, sensor_offset=0.0, band=None,
-                    irregularity=None):
+                    irregularity=None, acceleration=None):
         track = Track() if track is None else track
         vehicle = Vehicle() if vehicle is None else vehicle
         if not isinstance(vehicle, Vehicle):
             raise ValueError("vehicle must be a single-car Vehicle: the record is one "
                              f"accelerometer on one car body; got {type(vehicle).__name__}")
-        speed, x0 = record.kinematics(speed, x0)
+        speed, x0, acc, jerk = record.kinematics(speed, x0)
+        if acceleration is not None:  # a record without positions: the given braking
+            if record.position is not None:
+                raise ValueError("acceleration comes from the record's position_m column; "
+                                 "give it only for a record without positions")
+            acc = float(acceleration)
         check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
         check_range("sensor_offset", sensor_offset, -0.5 * float(vehicle.bogie_distance) - 5.0,
                     0.5 * float(vehicle.bogie_distance) + 5.0, unit="m")
@@ -94,7 +118,8 @@ class Experiment:
         exp = cls(record=record, speed=float(speed), x0=float(x0), track=track,
                   vehicle=vehicle, modes=ModeCounts.for_track(track) if modes is None else modes,
                   dt=float(dt), contact=SmoothContact() if contact is None else contact,
-                  sensor_offset=float(sensor_offset), band=band, irregularity=irregularity)
+                  sensor_offset=float(sensor_offset), band=band, irregularity=irregularity,
+                  acceleration=acc, jerk=jerk)
         exp._check_on_track()
         return exp
 
@@ -113,11 +138,27 @@ class Experiment:
         A settlement inside it is entered by the leading wheelset after the first
         sample and left by the rear one before the last.
         """
-        return self.x0, self.x0 + self.speed * float(self.record.elapsed[-1]) - self._rear_offset
+        return self.x0, self.position_at(float(self.record.elapsed[-1])) - self._rear_offset
+
+    def position_at(self, t):
+        """m, the leading wheelset at ``t`` s after the first sample."""
+        return self.x0 + _travel(self.speed, self.acceleration, self.jerk, t)
+
+    @property
+    def speed_range(self):
+        """(lowest, highest) m/s of the leading wheelset over the record."""
+        t = self.record.elapsed
+        v = self.speed + self.acceleration * t + 0.5 * self.jerk * t**2
+        return float(np.min(v)), float(np.max(v))
 
     def _check_on_track(self):
         plan = plan_run(self.track, self.vehicle, x0=self.x0, speed=self.speed, dt=self.dt,
-                        duration=self.duration, check=False).check_start()
+                        duration=self.duration, check=False, acceleration=self.acceleration,
+                        jerk=self.jerk).check_start()
+        stops = plan.stops
+        if stops is not None and stops <= plan.covered:
+            raise ValueError(f"the record's motion stops at t = {stops:.4g} s: the model "
+                             "needs a train moving forward throughout")
         if plan.end > plan.track_end:
             raise ValueError(
                 f"the record is too long for the track: the leading wheelset would reach "
@@ -142,7 +183,8 @@ class Experiment:
 
     def _model(self, settlement):
         r = simulate(Scenario(self.track, self.vehicle, settlement, speed=self.speed,
-                              contact=self.contact, irregularity=self.irregularity, x0=self.x0),
+                              contact=self.contact, irregularity=self.irregularity, x0=self.x0,
+                              acceleration=self.acceleration, jerk=self.jerk),
                      modes=self.modes, dt=self.dt, duration=self.duration)
         acc = r.carbody_acc + self.sensor_offset * r.carbody_pitch_acc
         return jnp.interp(jnp.asarray(self.record.elapsed), r.t, acc)
@@ -216,42 +258,218 @@ class FitResult:
     predicted: np.ndarray  # (n_samples,) m/s^2
     measured: np.ndarray
     seconds: float
+    noise: object = None  # the NoiseModel with its estimated levels (None: white)
+    white: object = None  # the least-squares stage's FitResult (correlated noise only)
 
     @property
     def settlement(self):
         return self.profile.settlement(jnp.asarray(self.params))
 
 
-def _loss_fn(exp, profile):
-    power = exp.reference_power
-    measured = exp.measured
+def _passes(exp) -> tuple:
+    """One experiment or several (passes over the same section) as a tuple."""
+    passes = tuple(exp) if isinstance(exp, (tuple, list)) else (exp,)
+    if not passes:
+        raise ValueError("fit needs at least one record (Experiment)")
+    return passes
+
+
+def _loss_fn(passes, profile):
+    """mean over passes of mean(r^2) / mean(a_meas^2), plus the penalty."""
+    powers = [e.reference_power for e in passes]
+    measured = [e.measured for e in passes]
 
     def loss_p(p):
-        r = exp.predict(profile.settlement(p)) - measured
-        return jnp.mean(r**2) / power + profile.penalty(p)
+        s = profile.settlement(p)
+        data = sum(jnp.mean((e.predict(s) - m) ** 2) / P
+                   for e, m, P in zip(passes, measured, powers))
+        return data / len(passes) + profile.penalty(p)
 
     return loss_p
 
 
-def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=DEFAULT_ADAM_STEPS,
-        adam_lr=0.05, max_iter=DEFAULT_MAX_ITER, gtol=1e-6, ftol=1e-5, patience=3, progress=print) -> FitResult:
-    """Minimise the loss over ``profile``'s parameters; see the module docstring.
+def _stack(arrays):
+    """One pass: its array; several: a tuple of them."""
+    return arrays[0] if len(arrays) == 1 else tuple(arrays)
 
-    ``start`` (physical p) skips the multi-start grid; ``grid`` replaces the
-    profile's default one. Stops when the gradient's largest component (with
-    respect to the unconstrained parameters) is below ``gtol``, or the loss has
-    changed by less than ``ftol`` (relative) ``patience`` iterations running;
-    ``converged`` is False when ``max_iter`` L-BFGS iterations pass first. The
-    default ftol is a change of 1e-5 n in chi^2 = n loss / (residual variance / P):
-    under 0.1 for records of up to 10 000 samples, far inside the noise.
+
+def fit(exp, profile, *, noise="correlated", start=None, grid=None,
+        adam_steps=DEFAULT_ADAM_STEPS, adam_lr=0.05, max_iter=DEFAULT_MAX_ITER, gtol=1e-6,
+        ftol=1e-5, patience=3, gls_rounds=DEFAULT_GLS_ROUNDS, lm_steps=DEFAULT_LM_STEPS,
+        progress=print) -> FitResult:
+    """Fit ``profile``'s parameters to ``exp``'s record; see the module docstring.
+
+    ``exp``: one ``Experiment``, or a sequence of them: several passes over the
+    same section (different runs, speeds, vehicles), each with its own
+    kinematics and noise levels, fitted with one settlement. ``noise``:
+    ``"correlated"`` (default), ``"white"``, or a ``noise.NoiseModel`` (one per
+    pass, as a sequence, for several; their levels are re-estimated).
+    Least-squares stage: ``start`` (physical p) skips the multi-start grid;
+    ``grid`` replaces the profile's default one. It stops when the gradient's
+    largest component (with respect to the unconstrained parameters) is below
+    ``gtol``, or the loss has changed by less than ``ftol`` (relative)
+    ``patience`` iterations running; ``converged`` is False when ``max_iter``
+    L-BFGS iterations pass first. The default ftol is a change of 1e-5 n in
+    chi^2 = n loss / (residual variance / P): under 0.1 for records of up to
+    10 000 samples, far inside the noise. Correlated noise then runs
+    ``gls_rounds`` rounds of (estimate each pass's noise levels, ``lm_steps``
+    Levenberg-Marquardt steps on all passes' whitened residuals); ``converged``
+    also needs the last round's objective to have changed by less than ``ftol``
+    (relative). With several passes, ``predicted`` and ``measured`` are tuples
+    (one array per pass) and ``noise`` a tuple of models.
     """
+    from .noise import NoiseModel, noise_model_for
+
+    passes = _passes(exp)
+    given = noise if isinstance(noise, (tuple, list)) else (noise,) * len(passes)
+    for nm in given:
+        if isinstance(nm, str) and nm not in NOISE_MODELS or not isinstance(nm, (str, NoiseModel)):
+            raise ValueError(f"noise must be one of {', '.join(NOISE_MODELS)} or a NoiseModel "
+                             f"(one per pass); got {nm!r}")
+    if len(given) != len(passes):
+        raise ValueError(f"noise: {len(given)} models for {len(passes)} passes")
+    white_noise = all(isinstance(nm, str) and nm == "white" for nm in given)
+    check_range("gls_rounds", gls_rounds, 1)
+    check_range("lm_steps", lm_steps, 1)
+    if not white_noise and any(e.band is not None for e in passes):
+        raise ValueError("the correlated noise model whitens the full record and does not "
+                         "combine with a band-pass (band): use noise='white' with a band")
+    t_start = time.perf_counter()
+    say = progress if progress is not None else (lambda *a, **k: None)
+    white = _fit_white(passes, profile, start=start, grid=grid, adam_steps=adam_steps,
+                       adam_lr=adam_lr, max_iter=max_iter, gtol=gtol, ftol=ftol,
+                       patience=patience, progress=progress)
+    if white_noise:
+        return white
+    models = [noise_model_for(e) if isinstance(nm, str) else nm for e, nm in zip(passes, given)]
+    for k, (e, m) in enumerate(zip(passes, models)):
+        if m.n != e.record.n:
+            raise ValueError(f"the noise model of pass {k + 1} has {m.n} samples; its record "
+                             f"has {e.record.n}")
+    theta = jnp.asarray(profile.to_unconstrained(white.params))
+    residuals = [np.asarray(p_) - np.asarray(m_) for p_, m_ in
+                 zip(_passes(white.predicted), _passes(white.measured))]
+    measured = tuple(e.measured for e in passes)
+    solve = _gls_solver(passes, profile, lm_steps)
+    phi, converged = None, white.converged
+    for k in range(gls_rounds):
+        models = [m.estimate(r) for m, r in zip(models, residuals)]
+        for j, m in enumerate(models):
+            say(f"noise levels (round {k + 1}{'' if len(models) == 1 else f', pass {j + 1}'}): "
+                f"irregularity x{m.irregularity_scale:.3g} of the PSD, sensor "
+                f"{m.sensor_std:.3g} m/s^2")
+        theta, phi = solve(theta, measured, tuple(jnp.asarray(m.eigvecs.T) for m in models),
+                           tuple(jnp.asarray(1.0 / np.sqrt(m.variances())) for m in models),
+                           _prior_weight(passes, [m.mean_variance for m in models]))
+        phi = np.asarray(phi)
+        if not np.all(np.isfinite(phi)):
+            raise FloatingPointError("the generalised least-squares objective became non-finite")
+        say(f"  GLS: objective {phi[0]:.6g} -> {phi[-1]:.6g} in {lm_steps} LM steps: "
+            f"{profile.describe(profile.to_physical(theta))}")
+        p = np.asarray(profile.to_physical(theta))
+        residuals = [np.asarray(e.residual(profile.settlement(jnp.asarray(p)))) for e in passes]
+    converged = converged and abs(phi[-1] - phi[-2]) <= ftol * abs(phi[-1])
+    cov = gauss_newton_covariance(passes, profile, p, noise=models)
+    penalty = float(profile.penalty(jnp.asarray(p)))
+    data_loss = float(np.mean([np.mean(r**2) / e.reference_power
+                               for r, e in zip(residuals, passes)]))
+    result = dataclasses.replace(
+        white, params=p, std=np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov=cov,
+        loss=data_loss + penalty, data_loss=data_loss,
+        residual_rms=float(np.sqrt(np.mean(np.concatenate(residuals) ** 2))),
+        iterations=white.iterations + gls_rounds * lm_steps, converged=bool(converged),
+        reason=white.reason if converged else "the GLS objective still changed in its last "
+        "Levenberg-Marquardt step",
+        predicted=_stack([np.asarray(m) + r for m, r in zip(measured, residuals)]),
+        noise=_stack(models), white=white, seconds=time.perf_counter() - t_start)
+    say(f"GLS {'converged' if converged else 'NOT converged'}; residual RMS "
+        f"{result.residual_rms:.4g} m/s^2")
+    return result
+
+
+def _prior_weight(passes, variances):
+    """kappa: the penalty's weight against 0.5 |whitened residual|^2, mean over passes of
+    n P / (2 s^2), which for one pass with s^2 I noise turns the least-squares loss
+    mean(r^2) / P + penalty into 0.5 |r / s|^2 + kappa penalty."""
+    return float(np.mean([0.5 * e.record.n * e.reference_power / v
+                          for e, v in zip(passes, variances)]))
+
+
+def _gls_solver(passes, profile, lm_steps):
+    """Jitted LM on the passes' whitened residuals; the noise models' arrays are arguments,
+    so re-estimated levels reuse the compiled program.
+
+    ``solve(theta, measured, Ut, inv_sd, kappa)``: one array per pass in each of the
+    three tuples (``Ut`` the transposed eigenvectors of a pass's R, ``inv_sd`` the
+    inverse standard deviations along them).
+    """
+    passes = _passes(passes)
+
+    def solve(theta, measured, Ut, inv_sd, kappa):
+        def residual(th):
+            s = profile.settlement(profile.to_physical(th))
+            return jnp.concatenate([w * (U @ (e.predict(s) - m)) for e, m, U, w in
+                                    zip(passes, measured, Ut, inv_sd)])
+
+        def penalty(th):
+            return profile.penalty(profile.to_physical(th))
+
+        return levenberg_marquardt(residual, theta, lm_steps, penalty=penalty, weight=kappa)
+
+    return jax.jit(solve)
+
+
+def levenberg_marquardt(residual, theta0, steps, *, penalty=None, weight=1.0, damping=1e-3):
+    """Minimise ``0.5 |residual(theta)|^2 + weight * penalty(theta)`` in ``steps`` steps.
+
+    Gauss-Newton with Marquardt's diagonal damping, raised (x4) after a step that
+    does not lower the objective (the step is then not taken) and lowered (/3)
+    after one that does. A fixed number of steps and no Python control flow,
+    so it runs under ``jit`` and ``vmap`` (a batch of fits in one program).
+    Returns ``(theta, objective)``: the final point and the objective at the
+    start of each step and at the end (steps + 1,).
+    """
+    theta0 = jnp.asarray(theta0)
+    pen = (lambda th: jnp.zeros((), theta0.dtype)) if penalty is None else penalty
+
+    def evaluate(th):
+        J, r = jax.jacfwd(lambda t: (residual(t),) * 2, has_aux=True)(th)
+        phi = 0.5 * r @ r + weight * pen(th)
+        g = J.T @ r + weight * jax.grad(pen)(th)
+        H = J.T @ J + weight * jax.hessian(pen)(th)
+        return phi, g, H
+
+    def body(carry, _):
+        th, phi, g, H, lam = carry
+        scale = jnp.diag(H) + 1e-12 * jnp.max(jnp.diag(H))
+        step = -jnp.linalg.solve(H + lam * jnp.diag(scale), g)
+        phi_n, g_n, H_n = evaluate(th + step)
+        take = jnp.isfinite(phi_n) & (phi_n < phi)
+        keep = lambda new, old: jnp.where(take, new, old)  # noqa: E731
+        new = (keep(th + step, th), keep(phi_n, phi), keep(g_n, g), keep(H_n, H),
+               jnp.where(take, lam / 3.0, lam * 4.0))
+        return new, phi
+
+    phi0, g0, H0 = evaluate(theta0)
+    (th, phi, *_), trace = jax.lax.scan(body, (theta0, phi0, g0, H0, jnp.asarray(damping)),
+                                        None, length=steps)
+    return th, jnp.concatenate([trace, phi[None]])
+
+
+def _fit_white(passes, profile, *, start, grid, adam_steps, adam_lr, max_iter, gtol, ftol,
+               patience, progress) -> FitResult:
+    """The least-squares stage (multi-start, Adam, L-BFGS): ``fit(noise="white")``."""
     t_start = time.perf_counter()
     say = progress if progress is not None else (lambda *a, **k: None)
     lo, hi = profile.window
-    exp.check_window((lo, hi), profile.shortest)
+    for k, e in enumerate(passes):
+        try:
+            e.check_window((lo, hi), profile.shortest)
+        except ValueError as err:
+            raise ValueError(f"pass {k + 1}: {err}" if len(passes) > 1 else str(err)) from None
     check_range("max_iter", max_iter, 1)
     check_range("adam_steps", adam_steps, 0)
-    loss_p = _loss_fn(exp, profile)
+    loss_p = _loss_fn(passes, profile)
 
     if start is None:
         P = np.asarray(profile.grid() if grid is None else grid, float)
@@ -302,19 +520,19 @@ def fit(exp: Experiment, profile, *, start=None, grid=None, adam_steps=DEFAULT_A
             break
 
     p = np.asarray(profile.to_physical(theta))
-    cov, r = gauss_newton_covariance(exp, profile, p, return_residual=True)
-    measured = np.asarray(exp.measured)
-    predicted = measured + r
+    cov, rs = gauss_newton_covariance(passes, profile, p, return_residual=True)
+    rs = _passes(rs)
+    measured = [np.asarray(e.measured) for e in passes]
     penalty = float(profile.penalty(jnp.asarray(p)))
-    data_loss = float(np.mean(r**2)) / exp.reference_power
+    data_loss = float(np.mean([np.mean(r**2) / e.reference_power for r, e in zip(rs, passes)]))
     final = data_loss + penalty
     result = FitResult(
         profile=profile, params=p, std=np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov=cov,
         loss=final, data_loss=data_loss,
-        residual_rms=float(np.sqrt(np.mean(r**2))), iterations=it,
+        residual_rms=float(np.sqrt(np.mean(np.concatenate(rs) ** 2))), iterations=it,
         converged=converged, reason=reason, start=p0, grid=P, grid_loss=grid_loss,
-        history=tuple(history), predicted=predicted, measured=measured,
-        seconds=time.perf_counter() - t_start)
+        history=tuple(history), predicted=_stack([m + r for m, r in zip(measured, rs)]),
+        measured=_stack(measured), seconds=time.perf_counter() - t_start)
     say(f"{'converged' if converged else 'NOT converged'} after {it} iterations ({reason}); "
         f"loss {final:.4g}, residual RMS {result.residual_rms:.4g} m/s^2")
     return result
@@ -359,39 +577,58 @@ def _stepper(loss_theta, adam_lr):
     return init, step
 
 
-def _normal_matrix(exp, profile, p):
-    """Residual r, its Jacobian J wrt p, and A = J^T J + n P H / 2 (H: penalty Hessian).
+def gauss_newton_covariance(exp, profile, p, *, noise=None, return_residual=False):
+    """Covariance (SI) of the fitted physical parameters, from one pass or several.
 
-    The Gauss-Newton Hessian of the loss with respect to p is 2 A / (n P).
+    White noise (``noise`` None): with J the Jacobian of the residual (m/s^2)
+    with respect to p, s^2 the residual variance on dof - n_p degrees of
+    freedom (dof = n, or the band-pass rank: ``Experiment.residual_dof``) and H
+    the Hessian of the penalty: cov = s^2 (J^T J + n P H / 2)^-1, P =
+    mean(a_meas^2). For a plain least-squares fit (no penalty) this is the
+    textbook s^2 (J^T J)^-1; the penalty term is its Gaussian-prior counterpart.
+
+    With a ``noise.NoiseModel`` (levels estimated): J is the Jacobian of the
+    whitened residual Sigma^(-1/2) r, and cov = (J^T J + n P H / (2 s0^2))^-1,
+    s0^2 = tr(Sigma) / n: the covariance of generalised least squares, which
+    includes the irregularity response and the sensor noise at their estimated
+    levels, and not the uncertainty of those levels or any model error.
+
+    Several passes (``exp`` and ``noise`` sequences): the passes' information
+    adds, each whitened by its own noise (cov^-1 = sum_i J_i^T J_i / s_i^2 +
+    kappa H, kappa = mean_i n_i P_i / (2 s_i^2)).
+
+    Directions the data do not determine come out with infinite variance (NaN
+    covariances) rather than a pseudo-inverse's 0. ``return_residual``: also
+    the residual (a tuple of them for several passes).
     """
+    passes = _passes(exp)
+    noises = tuple(noise) if isinstance(noise, (tuple, list)) else (noise,) * len(passes)
+    if len(noises) != len(passes):
+        raise ValueError(f"noise: {len(noises)} models for {len(passes)} passes")
     p = jnp.asarray(p, float)
-    residual = lambda q: exp.residual(profile.settlement(q))  # noqa: E731
-    J, r = jax.jacfwd(lambda q: (residual(q),) * 2, has_aux=True)(p)
-    J, r = np.asarray(J), np.asarray(r)
-    n = J.shape[0]
-    A = J.T @ J + 0.5 * n * exp.reference_power * np.asarray(jax.hessian(profile.penalty)(p))
-    return r, J, 0.5 * (A + A.T)
+    k = p.size
+    A, weights, residuals = np.zeros((k, k)), [], []
+    for e, nm in zip(passes, noises):
+        def residual(q, e=e, nm=nm):
+            r = e.residual(profile.settlement(q))
+            return (r if nm is None else nm.whiten(r)), r
 
-
-def gauss_newton_covariance(exp: Experiment, profile, p, *, return_residual=False):
-    """Covariance (SI) of the fitted physical parameters.
-
-    With J the Jacobian of the residual (m/s^2) with respect to p, s^2 the
-    residual variance on dof - n_p degrees of freedom (dof = n, or the band-pass
-    rank: ``Experiment.residual_dof``) and H the Hessian of the
-    penalty: cov = s^2 (J^T J + n P H / 2)^-1, P = mean(a_meas^2). For a plain
-    least-squares fit (no penalty) this is the textbook s^2 (J^T J)^-1; the
-    penalty term is its Gaussian-prior counterpart. Directions the data do not
-    determine come out with infinite variance (NaN covariances) rather than a
-    pseudo-inverse's 0.
-    """
-    r, J, A = _normal_matrix(exp, profile, p)
-    n, k = J.shape
-    dof = getattr(exp, "residual_dof", n)
-    if dof <= k:
-        raise ValueError(f"the residual has {dof} independent values, not more than the {k} "
-                         "parameters: widen the band (band) or fit fewer parameters")
-    s2 = float(r @ r) / (dof - k)
+        J, r = jax.jacfwd(residual, has_aux=True)(p)
+        J, r = np.asarray(J), np.asarray(r)
+        n = J.shape[0]
+        if nm is None:
+            dof = getattr(e, "residual_dof", n)
+            if dof <= k:
+                raise ValueError(f"the residual has {dof} independent values, not more than "
+                                 f"the {k} parameters: widen the band (band) or fit fewer "
+                                 "parameters")
+            s2 = float(r @ r) / (dof - k)
+        else:
+            s2 = 1.0
+        A += J.T @ J / s2
+        weights.append(0.5 * n * e.reference_power / (s2 if nm is None else nm.mean_variance))
+        residuals.append(r)
+    A += float(np.mean(weights)) * np.asarray(jax.hessian(profile.penalty)(p))
     w, V = np.linalg.eigh(0.5 * (A + A.T))
     good = w > 1e-12 * max(w.max(), 0.0)
     cov = (V[:, good] / w[good]) @ V[:, good].T
@@ -399,18 +636,26 @@ def gauss_newton_covariance(exp: Experiment, profile, p, *, return_residual=Fals
     cov[undetermined, :] = np.nan  # no correlation either
     cov[:, undetermined] = np.nan
     cov[undetermined, undetermined] = np.inf
-    return (s2 * cov, r) if return_residual else s2 * cov
+    return (cov, _stack(residuals)) if return_residual else cov
 
 
 def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rate=DEFAULT_RATE,
                noise=0.0, irregularity=None, track=None, vehicle=None, modes=None,
-               dt=DEFAULT_DT, contact=None, sensor_offset=0.0, with_position=True) -> Record:
+               dt=DEFAULT_DT, contact=None, sensor_offset=0.0, with_position=True,
+               lead_in=0.0, acceleration=0.0) -> Record:
     """A synthetic record from the model: what a twin experiment fits.
 
     The model runs with ``contact`` (default exact, the paper's law); the record
     is sampled at ``rate`` Hz and gets Gaussian noise of standard deviation
     ``noise`` times the clean signal's RMS. ``duration`` defaults to until the
-    rear wheelset is 20 m past the section (within the track).
+    rear wheelset is 20 m past the section (within the track). ``lead_in`` (m):
+    the simulation starts that much before ``x0`` (rounded to whole samples) and
+    the record begins at ``x0``, as a record cut from a longer run does: with an
+    ``irregularity``, the vehicle's start from rest on the irregular rail is a
+    transient of the size of the irregularity response itself, and a lead-in
+    of about 100 m lets it die out. The track must reach back that far.
+    ``acceleration`` (m/s^2, negative: braking) is constant over the whole run,
+    lead-in included; ``speed`` is the speed at ``x0``.
     """
     track = Track() if track is None else track
     vehicle = Vehicle() if vehicle is None else vehicle
@@ -418,30 +663,48 @@ def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rat
     check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
     check_range("rate", rate, 0.0, lo_open=True, unit="Hz")
     check_range("noise", noise, 0.0, unit="(fraction of the signal RMS)")
+    check_range("acceleration", acceleration, unit="m/s^2")
+    acc = float(acceleration)
     rear = float(vehicle.bogie_distance + vehicle.wheelbase)
     if duration is None:
         hi = float(settlement.section[1])
-        duration = (hi + CLEARANCE + rear - x0) / speed
+        distance = hi + CLEARANCE + rear - x0
+        disc = speed**2 + 2.0 * acc * distance
+        if disc <= 0.0:
+            raise ValueError(f"acceleration = {acc:g} m/s^2: the train would stop before its "
+                             "rear wheelset leaves the section; give a duration or less braking")
+        duration = distance / speed if acc == 0.0 else (math.sqrt(disc) - speed) / acc
         # the model runs one step past the last sample (Experiment.duration)
-        plan = plan_run(track, vehicle, x0=x0, speed=speed, dt=dt, duration=duration, check=False)
+        plan = plan_run(track, vehicle, x0=x0, speed=speed, dt=dt, duration=duration, check=False,
+                        acceleration=acc)
         duration = min(duration, plan.longest - dt)
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
     section = getattr(settlement, "section", None)
     if section is not None:
-        rear_end = x0 + speed * float(duration) - rear
+        rear_end = x0 + _travel(speed, acc, 0.0, float(duration)) - rear
         if float(section[0]) < x0 or float(section[1]) > rear_end:
             raise ValueError(
                 f"the record would not cover the section [{float(section[0]):g}, "
                 f"{float(section[1]):g}] m: every wheelset crosses only [{x0:g}, "
                 f"{rear_end:.4g}] m (x0, duration and the track end limit it)")
+    check_range("lead_in", lead_in, 0.0, unit="m")
     n = int(math.floor(duration * rate + 1e-9)) + 1
+    n_lead = int(round(lead_in / speed * rate))
     t = np.arange(n) / rate
-    draft = Record(time=t, acc=np.zeros(n), position=x0 + speed * t, source="synthetic record")
-    exp = Experiment.from_record(draft, speed=speed, x0=x0, track=track, vehicle=vehicle,
+    t_model = np.arange(n_lead + n) / rate
+    t_lead = n_lead / rate
+    v_start = speed - acc * t_lead
+    if v_start <= 0.0:
+        raise ValueError(f"lead_in: with acceleration {acc:g} m/s^2 the train would have to "
+                         f"start from rest or reverse {lead_in:g} m before x0")
+    start = x0 - _travel(v_start, acc, 0.0, t_lead)
+    draft = Record(time=t_model, acc=np.zeros(t_model.size), source="synthetic record")
+    exp = Experiment.from_record(draft, speed=v_start, x0=start, track=track, vehicle=vehicle,
                                  modes=modes, dt=dt,
                                  contact=ExactContact() if contact is None else contact,
-                                 sensor_offset=sensor_offset, irregularity=irregularity)
-    clean = np.asarray(exp._model(settlement))
+                                 sensor_offset=sensor_offset, irregularity=irregularity,
+                                 acceleration=acc)
+    clean = np.asarray(exp._model(settlement))[n_lead:]
     if noise > 0.0:
         if key is None:
             raise ValueError("noise > 0 needs a PRNG key (key=jax.random.PRNGKey(seed))")
@@ -449,5 +712,6 @@ def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rat
         clean = clean + sigma * np.asarray(jax.random.normal(key, (n,), dtype=jnp.float64
                                                              if jax.config.jax_enable_x64
                                                              else jnp.float32))
-    return Record(time=t, acc=clean, position=draft.position if with_position else None,
+    return Record(time=t, acc=clean,
+                  position=x0 + _travel(speed, acc, 0.0, t) if with_position else None,
                   source="synthetic record")

@@ -206,21 +206,29 @@ def plot_limit_curves(result, amplitude, status, limits, path):
 
 
 def plot_fit_acceleration(fit, exp, path):
-    """Measured vs fitted car-body acceleration, and the residual, against time."""
-    t = np.asarray(exp.record.elapsed)
-    fig, (ax, axr) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True,
-                                  gridspec_kw={"height_ratios": (3, 1)})
-    ax.plot(t, fit.measured, lw=0.7, color="0.55", label="measured")
-    ax.plot(t, fit.predicted, lw=1.2, color="C3", label="fitted model")
-    ax.set_ylabel("car-body acceleration (m/s²)\n(positive downward)")
-    band = "" if exp.band is None else f", band-passed {exp.band[0]:g}–{exp.band[1]:g} Hz"
-    ax.set_title(f"{exp.record.source}: {3.6 * exp.speed:.4g} km/h, leading wheelset at "
-                 f"{exp.x0:.4g} m at t = 0{band}")
-    ax.legend(loc="upper right")
-    axr.plot(t, fit.predicted - fit.measured, lw=0.7, color="k")
-    axr.axhline(0.0, color="0.7", lw=0.5)
-    axr.set_ylabel("residual (m/s²)")
-    axr.set_xlabel("time since the first sample (s)")
+    """Measured vs fitted car-body acceleration, and the residual, against time: one pair of
+    panels per pass (``exp`` one Experiment or a sequence, as given to ``fit``)."""
+    passes = tuple(exp) if isinstance(exp, (tuple, list)) else (exp,)
+    measured = fit.measured if len(passes) > 1 else (fit.measured,)
+    predicted = fit.predicted if len(passes) > 1 else (fit.predicted,)
+    fig, axes = plt.subplots(2 * len(passes), 1, figsize=(8, 5.5 * len(passes)),
+                             gridspec_kw={"height_ratios": (3, 1) * len(passes)})
+    for k, (e, m, p) in enumerate(zip(passes, measured, predicted)):
+        ax, axr = axes[2 * k], axes[2 * k + 1]
+        t = np.asarray(e.record.elapsed)
+        ax.plot(t, m, lw=0.7, color="0.55", label="measured")
+        ax.plot(t, p, lw=1.2, color="C3", label="fitted model")
+        ax.set_ylabel("car-body acceleration (m/s²)\n(positive downward)")
+        band = "" if e.band is None else f", band-passed {e.band[0]:g}–{e.band[1]:g} Hz"
+        lo, hi = (3.6 * v for v in e.speed_range)
+        speed = f"{lo:.4g} km/h" if hi - lo < 0.05 else f"{lo:.4g}–{hi:.4g} km/h"
+        ax.set_title(f"{e.record.source}: {speed}, leading wheelset at {e.x0:.4g} m at "
+                     f"t = 0{band}")
+        ax.legend(loc="upper right")
+        axr.plot(t, np.asarray(p) - np.asarray(m), lw=0.7, color="k")
+        axr.axhline(0.0, color="0.7", lw=0.5)
+        axr.set_ylabel("residual (m/s²)")
+        axr.set_xlabel("time since the first sample (s)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -232,7 +240,8 @@ def plot_fit_profile(fit, path, truth=None):
     x = np.linspace(lo, hi, 801)
     z = 1e3 * np.asarray(fit.settlement(x))
     fig, ax = plt.subplots(figsize=(8, 3.8))
-    band = dict(color="C0", alpha=0.25, lw=0, label="±2 std (noise only)")
+    what = "white noise" if fit.noise is None else "irregularity + sensor noise"
+    band = dict(color="C0", alpha=0.25, lw=0, label=f"±2 std ({what})")
     if hasattr(fit.profile, "nodes"):
         nodes, sd = fit.profile.nodes, 1e3 * fit.std
         ok = np.isfinite(sd)

@@ -24,8 +24,10 @@ OPTIONAL_COLUMNS = ("position_m",)
 # A fit needs the passage itself sampled, not a handful of points: 20 samples is
 # well under any real record (a 500 Hz accelerometer gives 20 samples in 40 ms).
 MIN_SAMPLES = 20
-# jaxtrack runs at constant speed; positions that stray further than this (m) from
-# the best constant-speed line are refused rather than silently straightened.
+# The model follows the record's positions smoothed by a cubic in time (constant
+# jerk: braking or accelerating that changes within the record); a position further
+# than this (m) from the smoothed motion is a jump (an odometer reset, a missed
+# pulse) and is refused with its row rather than silently smoothed over.
 MAX_POSITION_DEVIATION = 0.5
 
 
@@ -55,11 +57,16 @@ class Record:
         return bool(np.all(np.abs(steps - steps.mean()) <= rtol * steps.mean()))
 
     def kinematics(self, speed=None, x0=None):
-        """(speed m/s, x0 m): the leading wheelset's speed and position at the first sample.
+        """``(speed, x0, acceleration, jerk)`` of the leading wheelset at the first sample (m/s,
+        m, m/s^2, m/s^3): the motion ``x(t) = x0 + speed t + acceleration t^2/2 + jerk t^3/6``
+        the model follows.
 
-        With positions in the record, both come from a least-squares line
-        through them (the model runs at constant speed), and given values must
-        agree with it; without, ``speed`` and ``x0`` must be given.
+        With positions in the record, a least-squares cubic through them (fewer
+        terms for short records); given ``speed`` / ``x0`` must agree with it.
+        Refused, with the row: a position further than ``MAX_POSITION_DEVIATION``
+        from the smoothed motion (a jump, an odometer reset), and positions going
+        backwards (a smoothed speed that is not positive throughout). Without
+        positions, ``speed`` and ``x0`` must be given and the speed is constant.
         """
         if self.position is None:
             if speed is None:
@@ -68,25 +75,40 @@ class Record:
             if x0 is None:
                 raise ValueError(f"{self.source} has no position_m column, so x0 (the leading "
                                  "wheelset's position at the first sample) must be given (--x0-m)")
-            return float(speed), float(x0)
-        t = self.elapsed
-        slope, intercept = np.polyfit(t, self.position, 1)
-        dev = np.abs(self.position - (intercept + slope * t))
+            return float(speed), float(x0), 0.0, 0.0
+        t, x = self.elapsed, self.position
+        degree = min(3, self.n // 10)
+        scale = max(float(t[-1]), 1e-12)
+        coef = np.polynomial.polynomial.polyfit(t / scale, x, degree)
+        coef = np.concatenate([coef, np.zeros(4 - coef.size)]) / scale ** np.arange(4)
+        smooth = np.polynomial.polynomial.polyval(t, coef)
+        dev = np.abs(x - smooth)
         if dev.max() > MAX_POSITION_DEVIATION:
             row = int(np.argmax(dev))
             raise ValueError(
-                f"{self.source}: position_m departs from a constant speed by {dev.max():.3g} m "
-                f"(row {row + 2}); jaxtrack models a constant speed and allows at most "
-                f"{MAX_POSITION_DEVIATION:g} m")
-        if slope <= 0.0:
+                f"{self.source}: position_m departs from the smoothed motion (a cubic in time) by "
+                f"{dev.max():.3g} m at row {row + 2}: a jump, or a speed that changes more than a "
+                f"cubic follows (cut the record shorter); at most {MAX_POSITION_DEVIATION:g} m")
+        x0_fit, v0, acc, jerk = coef[0], coef[1], 2.0 * coef[2], 6.0 * coef[3]
+        v = v0 + acc * t + 0.5 * jerk * t**2
+        if np.min(v) <= 0.0:
+            row = int(np.argmin(v))
             raise ValueError(f"{self.source}: position_m must increase with time (the train "
-                             f"runs in +x); its fitted speed is {slope:g} m/s")
-        for name, given, fitted, unit, tol in (("speed", speed, slope, "m/s", 0.01 * slope),
-                                               ("x0", x0, intercept, "m", MAX_POSITION_DEVIATION)):
+                             f"runs in +x); its smoothed speed is {v[row]:.3g} m/s at row "
+                             f"{row + 2}")
+        for name, given, fitted, unit, tol in (("speed", speed, v0, "m/s", 0.01 * v0),
+                                               ("x0", x0, x0_fit, "m", MAX_POSITION_DEVIATION)):
             if given is not None and abs(float(given) - fitted) > tol:
                 raise ValueError(f"{name} = {float(given):g} {unit} disagrees with the record's "
                                  f"position_m column, which gives {fitted:.6g} {unit}")
-        return float(slope), float(intercept)
+        return float(v0), float(x0_fit), float(acc), float(jerk)
+
+    def speed_range(self, speed=None, x0=None):
+        """(lowest, highest) speed of the leading wheelset over the record (m/s)."""
+        v0, _, acc, jerk = self.kinematics(speed, x0)
+        t = self.elapsed
+        v = v0 + acc * t + 0.5 * jerk * t**2
+        return float(v.min()), float(v.max())
 
 
 def _check_series(time, acc, position, source):

@@ -37,6 +37,11 @@ REAR_MARGIN = 10.0  # m
 class Scenario:
     """What is simulated. SI units: ``speed`` m/s, ``x0`` m (the leading wheelset at t = 0).
 
+    The leading wheelset moves as ``x(t) = x0 + speed t + acceleration t^2 / 2 +
+    jerk t^3 / 6`` (m/s^2, m/s^3; both 0 by default: constant speed; negative
+    acceleration is braking): a measured record's smoothed positions
+    (``Record.motion``). The speed must stay positive over the run.
+
     ``settlement`` is a profile of ``jaxtrack.settlement`` (level subgrade by
     default); ``contact`` the subgrade law (``ExactContact`` by default, the
     paper's); ``irregularity`` a callable rail profile x -> z (m) or None;
@@ -52,6 +57,8 @@ class Scenario:
     irregularity: object = None
     hertz: object = None
     x0: float = DEFAULT_X0
+    acceleration: float = 0.0
+    jerk: float = 0.0
 
     def __post_init__(self):
         if self.settlement is None:  # None means level subgrade, as everywhere else

@@ -215,15 +215,71 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
             stds = [_json_float(scale[j] * v) for v in sd[:, j]]
             summary[key] = vals[0] if count == 1 else vals
             summary[key + "_std"] = stds[0] if count == 1 else stds
+    passes = tuple(exp) if isinstance(exp, (tuple, list)) else (exp,)
+    first = passes[0]
     summary.update(
         loss=result.loss, data_loss=result.data_loss, residual_rms_m_s2=result.residual_rms,
         iterations=result.iterations, converged=bool(result.converged), stop_reason=result.reason,
         profile=profile_name(result.profile), window_m=[float(window[0]), float(window[1])],
-        speed_kmh=3.6 * exp.speed, x0_m=exp.x0, sensor_offset_m=exp.sensor_offset,
-        band_hz=None if exp.band is None else list(exp.band), resolution=resolution,
-        vehicle=vehicle, multi_starts=int(result.grid.shape[0]), seconds=result.seconds,
+        **_pass_summary(first),
+        resolution=resolution, vehicle=vehicle, multi_starts=int(result.grid.shape[0]),
+        seconds=result.seconds,
+        slab_joint_m=float(first.track.x_start), slab_period_m=float(first.track.slab_period),
     )
+    summary.update(_noise_summary(result))
+    # every pass's kinematics and noise (one entry for a single record)
+    noises = result.noise if isinstance(result.noise, tuple) else (result.noise,) * len(passes)
+    summary["passes"] = [dict(source=e.record.source, samples=e.record.n, **_pass_summary(e),
+                              noise=None if nm is None else nm.describe())
+                         for e, nm in zip(passes, noises)]
     return summary
+
+
+def _pass_summary(e) -> dict:
+    return dict(speed_kmh=3.6 * e.speed, speed_range_kmh=[3.6 * v for v in e.speed_range],
+                acceleration_m_s2=e.acceleration, x0_m=e.x0, sensor_offset_m=e.sensor_offset,
+                band_hz=None if e.band is None else list(e.band))
+
+
+def _noise_summary(result) -> dict:
+    """What the standard deviations include, the noise levels, and the white fit beside."""
+    if result.noise is None:
+        return {"noise": {"model": "white", "sensor_std_m_s2": result.residual_rms},
+                "uncertainty": {
+                    "short": "white noise only",
+                    "includes": "white noise at the residual's variance, linearised at the "
+                                "optimum (Gauss-Newton)",
+                    "excludes": "correlation in the residual (random track irregularity: "
+                                "understates the error when the record holds any), model "
+                                "error, local minima"}}
+    noise = result.noise
+    out = {"noise": noise.describe() if not isinstance(noise, tuple) else
+           {"model": "correlated", "per_pass": [m.describe() for m in noise]}, "uncertainty": {
+        "short": "irregularity response + sensor noise",
+        "includes": "the car-body response to random track irregularity (correlated) and "
+                    "white sensor noise, at their levels estimated from the record, "
+                    "linearised at the optimum (generalised least squares, Gauss-Newton)",
+        "excludes": "the uncertainty of the two noise levels, the response's change near "
+                    "the settlement and with speed changes, wavelengths outside the PSD band, "
+                    "model error (vehicle and track parameters), local minima"}}
+    white = result.white
+    if white is not None and not _is_free(result.profile):
+        count = result.profile.count
+        p, sd = white.params.reshape(count, 3), white.std.reshape(count, 3)
+        scale = np.array([1e3, 1.0, 1.0])
+        w = {}
+        for j, key in enumerate(("amplitude_mm", "wavelength_m", "centre_m")):
+            vals = [_json_float(scale[j] * v) for v in p[:, j]]
+            stds = [_json_float(scale[j] * v) for v in sd[:, j]]
+            w[key], w[key + "_std"] = (vals[0], stds[0]) if count == 1 else (vals, stds)
+        out["white_fit"] = w
+    return out
+
+
+def _is_free(profile):
+    from .profiles import FreeProfile
+
+    return isinstance(profile, FreeProfile)
 
 
 def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:

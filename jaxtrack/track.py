@@ -261,7 +261,13 @@ class Track(AbstractTrack):
 
     def centred_on(self, x: float) -> Track:
         """This track shifted by less than half a slab so that a slab is centred on ``x``."""
-        offset = (x - 0.5 * self.slab_period - self.x_start) / self.slab_period
+        return self.with_joint_at(x - 0.5 * self.slab_period)
+
+    def with_joint_at(self, x: float) -> Track:
+        """This track shifted by at most half a slab period so that a slab joint lies at ``x``
+        (m): the slabs are laid from a joint surveyed on the measured track."""
+        check_range("slab joint position", x, unit="m")
+        offset = (x - self.x_start) / self.slab_period
         shift = (offset - round(offset)) * self.slab_period
         return dataclasses.replace(self, x_start=float(self.x_start + shift))
 

@@ -132,6 +132,11 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
     # positions came from the record: its speed and start, not the defaults
     assert summary["speed_kmh"] == pytest.approx(300.0, rel=1e-9)
     assert summary["x0_m"] == pytest.approx(25.0, abs=1e-9)
+    # the default noise model, its levels and the least-squares stage beside it
+    assert summary["noise"]["model"] == "correlated"
+    assert summary["noise"]["sensor_std_m_s2"] > 0
+    assert set(summary["white_fit"]) >= {"amplitude_mm", "amplitude_mm_std"}
+    assert summary["slab_joint_m"] == pytest.approx(2.5)
     assert (out / "fit_acceleration.png").stat().st_size > 10_000
     assert (out / "fit_profile.png").stat().st_size > 10_000
     printed = capsys.readouterr().out

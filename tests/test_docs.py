@@ -23,10 +23,12 @@ def test_readme_starts_with_the_two_commands():
 
 
 def test_inverse_defaults_are_documented():
-    from jaxtrack import inverse, profiles, record
+    from jaxtrack import inverse, noise, profiles, record
 
     for mod, name in ((profiles, "DEFAULT_WAVELENGTH_RANGE"), (profiles, "DEFAULT_NODE_SPACING"),
                       (profiles, "DEFAULT_SMOOTHNESS"), (inverse, "DEFAULT_RATE"),
-                      (record, "MIN_SAMPLES"), (record, "MAX_POSITION_DEVIATION")):
+                      (record, "MIN_SAMPLES"), (record, "MAX_POSITION_DEVIATION"),
+                      (noise, "DEFAULT_IRREGULARITY_WAVELENGTHS"), (noise, "DEFAULT_N_FREQ"),
+                      (inverse, "DEFAULT_GLS_ROUNDS"), (inverse, "DEFAULT_LM_STEPS")):
         assert hasattr(mod, name)
         assert f"{mod.__name__.split('.')[-1]}.{name}" in README, name

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import jaxtrack as jt
+from jaxtrack import inverse
 from jaxtrack.inverse import (
     Experiment,
     FitResult,
@@ -46,13 +47,30 @@ def _experiment(record, **kw):
 # --- twin experiments -----------------------------------------------------------------------
 
 @pytest.mark.slow
+def test_a_braking_record_is_fitted_as_measured():
+    """Braking at 1 m/s^2 (the speed falls by 3 % over the record): the model follows the
+    record's positions and recovers the settlement; fit.json gives the speed range."""
+    from jaxtrack.summary import fit_summary
+
+    truth = jt.CosineSettlement(0.010, 10.0, 40.0)
+    rec = _synth(truth, seed=4, acceleration=-1.0)
+    exp = _experiment(rec)
+    assert exp.acceleration == pytest.approx(-1.0, rel=1e-6)
+    result = fit(exp, CosineProfile(window=exp.coverage), noise="white",
+                 start=[0.008, 12.0, 41.0], progress=None)
+    np.testing.assert_allclose(result.params, [0.010, 10.0, 40.0], rtol=0.03)
+    lo, hi = fit_summary(result, exp, resolution="coarse")["speed_range_kmh"]
+    assert hi == pytest.approx(300.0) and lo == pytest.approx(3.6 * (SPEED - rec.elapsed[-1]))
+
+
+@pytest.mark.slow
 def test_free_form_fit_recovers_two_bumps(tmp_path):
     truth = jt.SettlementSum((jt.CosineSettlement(0.008, 8.0, 34.0),
                               jt.CosineSettlement(0.005, 10.0, 44.0)))
     exp = _experiment(_synth(truth, seed=1))
     profile = FreeProfile(window=exp.coverage)
     # from a level profile: nothing about the bumps is given
-    result = fit(exp, profile, start=np.zeros(profile.n_params), progress=None)
+    result = fit(exp, profile, noise="white", start=np.zeros(profile.n_params), progress=None)
     x = np.linspace(*profile.window, 1001)
     err = np.asarray(result.settlement(x)) - np.asarray(truth(x))
     peak = float(np.max(truth(x)))
@@ -225,8 +243,9 @@ def test_record_csv_round_trip(tmp_path):
 
 
 def test_kinematics_from_positions():
-    speed, x0 = _record().kinematics()
+    speed, x0, acc, jerk = _record().kinematics()
     assert speed == pytest.approx(SPEED, rel=1e-12) and x0 == pytest.approx(X0, rel=1e-12)
+    assert abs(acc) < 1e-8 and abs(jerk) < 1e-6  # a constant speed stays one
 
 
 def _write(tmp_path, text):
@@ -271,11 +290,35 @@ def test_nan_in_arrays_is_refused():
         Record(time=t, acc=acc)
 
 
-def test_positions_that_are_not_constant_speed_are_refused():
-    t = np.arange(200) / 500.0
-    pos = X0 + SPEED * t + 2.0 * t**2 * 10
-    with pytest.raises(ValueError, match="departs from a constant speed"):
-        Record(time=t, acc=np.zeros(200), position=pos).kinematics()
+def test_kinematics_of_a_braking_record():
+    t = np.arange(400) / 500.0
+    pos = X0 + SPEED * t - 0.5 * 0.8 * t**2 + 0.05 / 6 * t**3
+    speed, x0, acc, jerk = Record(time=t, acc=np.zeros(400), position=pos).kinematics()
+    assert (speed, x0, acc, jerk) == pytest.approx((SPEED, X0, -0.8, 0.05), rel=1e-6, abs=1e-9)
+    rec = Record(time=t, acc=np.zeros(400), position=pos)
+    lo, hi = rec.speed_range()
+    end = t[-1]
+    assert hi == pytest.approx(SPEED) and lo == pytest.approx(SPEED - 0.8 * end + 0.025 * end**2)
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda p: p.__setitem__(slice(150, None), p[150:] - 3.0),
+     "departs from the smoothed motion .* by 1.57 m at row 152"),
+    (lambda p: p.__setitem__(300, p[300] + 1.5), "departs from the smoothed motion .* at row 302"),
+])
+def test_impossible_positions_are_refused_with_the_row(change, match):
+    t = np.arange(400) / 500.0
+    pos = X0 + SPEED * t
+    change(pos)
+    with pytest.raises(ValueError, match=match):
+        Record(time=t, acc=np.zeros(400), position=pos).kinematics()
+
+
+def test_a_record_whose_train_stops_is_refused():
+    t = np.arange(400) / 500.0
+    pos = X0 + 0.3 * t - 0.5 * 1.0 * t**2  # stops at 0.3 s and would reverse
+    with pytest.raises(ValueError, match="must increase with time"):
+        Record(time=t, acc=np.zeros(400), position=pos).kinematics()
 
 
 def test_a_speed_that_disagrees_with_the_positions_is_refused():
@@ -326,6 +369,10 @@ def test_cli_fit_reports_bad_input(tmp_path, capsys):
     write_record(good, _record())
     assert main(["fit", str(good), "--profile", "cosines:0", "--out", str(tmp_path / "o")]) == 2
     assert "--profile must be cosine, cosines:K" in capsys.readouterr().err
+    assert main(["fit", str(good), "--slab-joint-m", "nan", "--out", str(tmp_path / "o")]) == 2
+    assert "slab joint position must be finite" in capsys.readouterr().err
+    assert main(["fit", str(good), "--band-hz", "0.5:20", "--out", str(tmp_path / "o")]) == 2
+    assert "--band-hz needs --noise white" in capsys.readouterr().err
 
 
 def test_band_pass_residual_dof_is_the_rank_of_the_filter():
@@ -381,3 +428,44 @@ def test_profile_plot_survives_draws_past_the_bounds(tmp_path):
                        measured=z, seconds=0.0)
     plot_fit_profile(result, tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 0
+
+
+def test_passes_add_their_information():
+    """Two records of one settlement at different speeds: the joint covariance is the inverse
+    of the summed single-pass information, smaller than either pass's."""
+    truth = jt.CosineSettlement(0.010, 10.0, 40.0)
+    a = _experiment(_synth(truth, seed=1))
+    b = _experiment(synthesize(truth, speed=250 / 3.6, key=jax.random.PRNGKey(2), x0=X0,
+                               noise=0.05, **MODEL))
+    profile = CosineProfile(window=(30.0, 50.0))
+    p = np.array([0.010, 10.0, 40.0])
+    ca, cb = (gauss_newton_covariance(e, profile, p) for e in (a, b))
+    joint = gauss_newton_covariance([a, b], profile, p)
+    np.testing.assert_allclose(joint, np.linalg.inv(np.linalg.inv(ca) + np.linalg.inv(cb)),
+                               rtol=1e-8)
+    assert np.all(np.diag(joint) < np.minimum(np.diag(ca), np.diag(cb)))
+    loss = inverse._loss_fn((a, b), profile)
+    la, lb = inverse._loss_fn((a,), profile), inverse._loss_fn((b,), profile)
+    q = jnp.asarray(p * 1.05)
+    assert float(loss(q)) == pytest.approx(0.5 * (float(la(q)) + float(lb(q))), rel=1e-12)
+
+
+@pytest.mark.slow
+def test_cli_fits_two_passes_with_one_settlement(tmp_path, capsys):
+    from jaxtrack.cli import main
+
+    model = ["--resolution", "coarse", "--track-slabs", "14"]
+    paths = []
+    for k, kmh in enumerate((300, 260)):
+        paths.append(str(tmp_path / f"pass{k}.csv"))
+        assert main(["synth", "--amplitude-mm", "10", "--wavelength-m", "10", "--centre-m", "40",
+                     "--noise", "0.05", "--seed", str(k), "--x0-m", "25", "--speed-kmh",
+                     str(kmh), *model, "--out", paths[-1]]) == 0
+    out = tmp_path / "fit"
+    assert main(["fit", *paths, "--start", "8,12,41", "--noise", "white", *model,
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "fit.json").read_text())
+    assert [round(p["speed_kmh"]) for p in summary["passes"]] == [300, 260]
+    assert summary["amplitude_mm"] == pytest.approx(10.0, rel=0.03)
+    assert summary["centre_m"] == pytest.approx(40.0, abs=0.2)
+    assert (out / "fit_acceleration.png").stat().st_size > 10_000

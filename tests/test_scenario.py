@@ -123,3 +123,25 @@ def test_train_over_the_settlement_cars_coupled_only_through_the_track(three):
     for k in range(3):
         off = np.delete(J[10 * k:10 * k + 10], np.s_[10 * k:10 * k + 10], axis=1)
         assert np.all(off == 0)
+
+
+def test_the_vehicle_follows_a_braking_motion():
+    """x(t) = x0 + v t + a t^2/2 + j t^3/6 for the leading wheelset, the others behind it."""
+    modes = jt.ModeCounts(rail=120, slab=6, base=60)
+    s = jt.Scenario(TRACK, jt.Vehicle(), SETTLED, x0=60.0, acceleration=-2.0, jerk=0.3)
+    r = jt.simulate(s, modes=modes, duration=0.1)
+    t = np.asarray(r.t)[:, None]
+    v = 300 / 3.6
+    expected = 60.0 + v * t - t**2 + 0.05 * t**3 + np.asarray(jt.Vehicle().wheel_offsets())
+    np.testing.assert_allclose(np.asarray(r.wheel_x), expected, rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="the train would stop at t = 0.05 s"):
+        jt.simulate(s.replace(speed=1.0, acceleration=-20.0, jerk=0.0), modes=modes,
+                    duration=0.1)
+
+    def energy(a):
+        r = jt.simulate(s.replace(acceleration=a), modes=modes, duration=0.1)
+        return jnp.sum(r.carbody_acc_bogie**2)
+
+    h = 0.05
+    fd = (energy(-2.0 + h) - energy(-2.0 - h)) / (2 * h)
+    assert float(jax.grad(energy)(-2.0)) == pytest.approx(float(fd), rel=1e-3)

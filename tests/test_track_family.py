@@ -97,3 +97,17 @@ def test_modal_layout_is_built_once_per_layout_and_reused():
     np.testing.assert_allclose(ratio[np.isfinite(ratio)], np.sqrt(60.64 / 55.0), rtol=1e-12)
     jt.Track(n_slabs=31).modal(MODES)  # another layout is another entry
     assert _crts1._layout.cache_info().misses == 2
+
+
+@pytest.mark.parametrize("x", [41.3, 70.0, 3.0, 2.5])
+def test_slabs_are_laid_from_a_given_joint(x):
+    base = jt.Track()
+    track = base.with_joint_at(x)
+    k = (x - track.x_start) / track.slab_period
+    assert abs(k - round(k)) < 1e-9  # a slab boundary (the joint's middle) at x
+    assert abs(track.x_start - base.x_start) <= 0.5 * base.slab_period + 1e-12
+    geo = track.geometry
+    # no fastener in the joint: the nearest is past the slab ends' overhang
+    assert np.min(np.abs(geo.x_rail - x)) > 0.5 * (track.slab_period - track.slab_length)
+    centre = track.centred_on(x)
+    assert np.min(np.abs(centre.geometry.slab_centre - x)) < 1e-9

@@ -1,0 +1,236 @@
+"""What a measured record holds besides the settlement: irregularity response and sensor noise.
+
+A car-body accelerometer record is ``a(t) = m(t; settlement) + e(t)``: the
+model's response to the settlement, plus the response to the track's random
+irregularity, plus sensor noise. The irregularity response is a stationary
+Gaussian process whose spectrum the model itself gives: the model linearised
+about the vehicle standing on the unsettled track (``dynamics._linearised``:
+track modes, suspension, subgrade, Hertz springs at the static load) has a
+transfer function ``H_j(f)`` from a rail irregularity under wheel ``j`` to the
+car-body acceleration at the sensor; the wheels see the same profile delayed by
+``-offset_j / v``, so
+
+    S_a(f) = |sum_j H_j(f) exp(-2 pi i f tau_j)|^2 S_x(f / v) / v,
+
+with ``S_x`` the Chinese high-speed PSD (paper Eq. 20, over the same wavelength
+band as ``sample_irregularity``). Its autocovariance at the record's sampling
+lags gives the covariance ``R`` (m^2/s^4) of one record for the PSD at its
+published level, and the noise covariance is
+
+    Sigma = irregularity_scale * R + sensor_std^2 * I.
+
+The two hyperparameters are estimated from a residual by maximum likelihood
+(``NoiseModel.estimate``; after ``R = U diag(lam) U^T`` once, each likelihood is
+O(n), and the sensor variance has a closed form given the share of the two).
+
+What the model leaves out: the response's non-stationarity near the settlement
+(the linearisation is about the unsettled track), speed changes within the
+record (the mean speed is used), wavelengths outside the band, and the
+uncertainty of the two hyperparameters themselves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._pytree import check_range
+from .irregularity import chinese_hsr_psd
+
+__all__ = ["NoiseModel", "carbody_transfer", "irregularity_response_psd",
+           "DEFAULT_IRREGULARITY_WAVELENGTHS", "noise_model_for"]
+
+# the band of sample_irregularity: what a synthetic record's irregularity holds
+DEFAULT_IRREGULARITY_WAVELENGTHS = (2.0, 200.0)  # m
+# frequency points over the band: 0.01 Hz apart at 300 km/h, far finer than 1 / record length
+DEFAULT_N_FREQ = 4000
+
+
+def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0):
+    """(n_f, n_wheels) complex: car-body acceleration (m/s^2) at ``sensor_offset`` (m, forward
+    + of the body centre) per metre of rail irregularity under each wheel, at ``freqs`` (Hz).
+
+    From the model linearised about the vehicle standing at ``scenario.x0``
+    (its settlement and irregularity as given: pass an unsettled scenario for
+    the noise model). One eigen-decomposition of the first-order system, then
+    a modal sum per frequency. Single-car vehicles only.
+    """
+    from .dynamics import _initial_state, _linearised
+
+    vehicle = scenario.vehicle
+    if vehicle.n_cars is not None:
+        raise ValueError("carbody_transfer: the vehicle must be a single car (one car body)")
+    track = scenario.track
+    modes = track.default_modes() if modes is None else modes
+    scenario = scenario.replace(hertz=scenario.wheel_rail, speed=jnp.asarray(scenario.speed),
+                                x0=jnp.asarray(scenario.x0))
+    X0, _ = _initial_state(scenario, modes=modes)
+    K, C, m, B = (np.asarray(a) for a in _linearised(scenario, X0, modes=modes))
+    n = m.size
+    n_track = n - vehicle.n_dof
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-K / m[:, None], -C / m[:, None]]])
+    lam, Psi = np.linalg.eig(A)
+    G = np.linalg.solve(Psi, np.concatenate([np.zeros_like(B), B / m[:, None]]))
+    c = np.zeros(n)
+    c[n_track + int(vehicle.carbody_dofs[0])] = 1.0
+    c[n_track + int(vehicle.pitch_dofs[0])] = float(sensor_offset)
+    row = c @ Psi[:n]  # displacement of the sensor point in each mode
+    w = 2.0 * np.pi * np.asarray(freqs, float)
+    # displacement per unit input, then x 2 pi i f twice for the acceleration
+    Hx = (row[None, :] / (1j * w[:, None] - lam[None, :])) @ G
+    return -(w**2)[:, None] * Hx
+
+
+def irregularity_response_psd(scenario, *, modes=None, sensor_offset=0.0,
+                              wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
+                              n_freq=DEFAULT_N_FREQ):
+    """``(f, df, S)``: one-sided PSD ``S`` ((m/s^2)^2/Hz) of the car-body acceleration at
+    the sensor under the Chinese high-speed irregularity, at ``n_freq`` frequencies ``f``
+    (Hz) spaced ``df`` over the band the ``wavelengths`` (m) make at the scenario's speed."""
+    lo, hi = (float(v) for v in wavelengths)
+    check_range("wavelengths[0]", lo, 0.0, lo_open=True, unit="m")
+    check_range("wavelengths[1]", hi, lo, lo_open=True, unit="m")
+    v = float(scenario.speed)
+    df = (v / lo - v / hi) / n_freq
+    f = v / hi + df * (np.arange(n_freq) + 0.5)
+    H = carbody_transfer(scenario, f, modes=modes, sensor_offset=sensor_offset)
+    tau = -np.asarray(scenario.vehicle.wheel_offsets(), float) / v
+    total = np.sum(H * np.exp(-2j * np.pi * f[:, None] * tau[None, :]), axis=1)
+    S_t = 1e-6 * chinese_hsr_psd(f / v) / v  # mm^2/(1/m) -> m^2/Hz
+    return f, df, np.abs(total) ** 2 * S_t
+
+
+def _autocovariance(f, df, S, lags):
+    """R(tau) = integral of S(f) cos(2 pi f tau) df, at ``lags`` (s), in chunks."""
+    lags = np.asarray(lags, float)
+    out = np.empty(lags.shape)
+    flat, res = lags.ravel(), out.ravel()
+    for i in range(0, flat.size, 4096):
+        res[i:i + 4096] = np.cos(2 * np.pi * flat[i:i + 4096, None] * f[None, :]) @ (S * df)
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseModel:
+    """``Sigma = irregularity_scale * R + sensor_std^2 I`` on one record's samples.
+
+    ``R = eigvecs diag(eigvals) eigvecs^T`` (m^2/s^4) is the irregularity
+    response's covariance for the PSD at its published level; ``irregularity_scale``
+    multiplies the PSD (1 = the Chinese average; the irregularity's RMS scales
+    with its square root); ``sensor_std`` (m/s^2) is white noise.
+    """
+
+    eigvals: np.ndarray  # (n,)
+    eigvecs: np.ndarray  # (n, n)
+    irregularity_scale: float = 1.0
+    sensor_std: float = 0.0
+    info: dict = dataclasses.field(default_factory=dict)  # how R was made (fit.json)
+
+    @classmethod
+    def from_spectrum(cls, times, f, df, S, info=None) -> NoiseModel:
+        t = np.asarray(times, float)
+        R = _autocovariance(f, df, S, np.abs(t[:, None] - t[None, :]))
+        lam, U = np.linalg.eigh(0.5 * (R + R.T))
+        return cls(np.clip(lam, 0.0, None), U, info=dict(info or {}))
+
+    @property
+    def n(self) -> int:
+        return self.eigvals.size
+
+    def variances(self):
+        """(n,) the noise variance along each eigenvector of R."""
+        return self.irregularity_scale * self.eigvals + self.sensor_std**2
+
+    @property
+    def mean_variance(self) -> float:
+        """tr(Sigma) / n (m^2/s^4)."""
+        return float(np.mean(self.variances()))
+
+    def covariance(self) -> np.ndarray:
+        return (self.eigvecs * self.variances()) @ self.eigvecs.T
+
+    def whiten(self, r):
+        """Sigma^(-1/2) r in the eigenbasis (works on JAX arrays, differentiable in r)."""
+        return (jnp.asarray(self.eigvecs).T @ r) / jnp.sqrt(jnp.asarray(self.variances()))
+
+    def neg_log_likelihood(self, r) -> float:
+        c2 = (self.eigvecs.T @ np.asarray(r)) ** 2
+        var = self.variances()
+        return 0.5 * float(np.sum(c2 / var + np.log(2 * np.pi * var)))
+
+    def estimate(self, r, *, floor=1e-9) -> NoiseModel:
+        """The hyperparameters that maximise the likelihood of residual ``r`` (m/s^2).
+
+        With the share phi of the irregularity in the mean variance T, each
+        variance is T g_k(phi), g_k = phi lam_k / mean(lam) + 1 - phi, and T has
+        the closed form mean(c_k^2 / g_k) (c = U^T r); phi is found on a grid over
+        [0, 1 - ``floor``] refined by golden section. phi at its upper end means no
+        sensor noise is detectable; at 0, no irregularity response.
+        """
+        r = np.asarray(r, float)
+        if r.shape != (self.n,) or not np.all(np.isfinite(r)):
+            raise ValueError(f"residual must be {self.n} finite values; got shape {r.shape}")
+        c2 = (self.eigvecs.T @ r) ** 2
+        lam = self.eigvals / max(float(np.mean(self.eigvals)), 1e-300)
+
+        def profile(phi):
+            g = phi[..., None] * lam + (1.0 - phi[..., None])
+            T = np.mean(c2 / g, axis=-1)
+            return 0.5 * (self.n * np.log(T) + np.sum(np.log(g), axis=-1)), T
+
+        grid = np.concatenate([np.linspace(0.0, 0.99, 100), 1.0 - np.geomspace(1e-2, floor, 60)])
+        nll, _ = profile(grid)
+        k = int(np.argmin(nll))
+        a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        gr = 0.5 * (math.sqrt(5.0) - 1.0)
+        for _ in range(60):
+            x1, x2 = b - gr * (b - a), a + gr * (b - a)
+            if profile(np.array(x1))[0] <= profile(np.array(x2))[0]:
+                b = x2
+            else:
+                a = x1
+        phi = 0.5 * (a + b)
+        _, T = profile(np.array(phi))
+        scale = float(T * phi / max(float(np.mean(self.eigvals)), 1e-300))
+        return dataclasses.replace(self, irregularity_scale=scale,
+                                   sensor_std=float(np.sqrt(T * (1.0 - phi))))
+
+    def describe(self) -> dict:
+        """What goes into fit.json: the hyperparameters and how R was made."""
+        return {"model": "correlated",
+                "description": "car-body response to random track irregularity (the model "
+                               "linearised on the unsettled track x the PSD) + white sensor "
+                               "noise",
+                "irregularity_scale": self.irregularity_scale,
+                "irregularity_rms_factor": math.sqrt(max(self.irregularity_scale, 0.0)),
+                "sensor_std_m_s2": self.sensor_std,
+                "irregularity_response_rms_m_s2": math.sqrt(
+                    max(self.irregularity_scale * float(np.mean(self.eigvals)), 0.0)),
+                **self.info}
+
+
+def noise_model_for(exp, *, wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
+                    n_freq=DEFAULT_N_FREQ) -> NoiseModel:
+    """The noise model of an ``inverse.Experiment``'s record (hyperparameters at 1 and 0:
+    call ``estimate`` on a residual), for its vehicle, speed and sensor on the unsettled track."""
+    from .scenario import Scenario
+    from .settlement import UniformSettlement
+
+    if exp.band is not None:
+        raise ValueError("the correlated noise model whitens the full record; it does not "
+                         "combine with a band-pass (band): use noise='white' with a band, "
+                         "or no band")
+    lo, hi = exp.speed_range
+    speed = 0.5 * (lo + hi)  # a record whose speed drifts: its mid-range speed
+    scenario = Scenario(exp.track, exp.vehicle, UniformSettlement(0.0), speed=speed,
+                        contact=exp.contact, x0=exp.x0)
+    f, df, S = irregularity_response_psd(scenario, modes=exp.modes,
+                                         sensor_offset=exp.sensor_offset,
+                                         wavelengths=wavelengths, n_freq=n_freq)
+    info = {"psd": "Chinese high-speed ballastless, vertical (paper Eq. 20)",
+            "wavelengths_m": [float(w) for w in wavelengths], "speed_m_s": float(speed),
+            "band_hz": [float(f[0] - 0.5 * df), float(f[-1] + 0.5 * df)]}
+    return NoiseModel.from_spectrum(exp.record.elapsed, f, df, S, info=info)
