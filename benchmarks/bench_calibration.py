@@ -5,7 +5,7 @@
 Records: for each of three settlements (6 mm / 8 m, 10 mm / 12 m, 15 mm / 25 m) and
 ``--seeds`` independent seeds, the full nonlinear model (exact contact, coarse
 resolution) runs over its own random irregularity sample (Chinese high-speed PSD,
-2-200 m) from 150 m before the record starts (``synthesize(lead_in=...)``: the
+2-200 m) from 100 m before the record starts (``synthesize(lead_in=...)``: the
 start from rest dies out first, as in a record cut from a longer run; the car
 body's slow, overdamped bounce mode decays by e^-1 in about 0.36 s), sampled at
 500 Hz, plus white noise of 5 % of the clean signal's RMS. The records are made in
@@ -57,7 +57,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=12, help="records per shape (default 12)")
     ap.add_argument("--lm-steps", type=int, default=inverse.DEFAULT_LM_STEPS)
-    ap.add_argument("--lead-in-m", type=float, default=150.0)
+    ap.add_argument("--lead-in-m", type=float, default=100.0)
     ap.add_argument("--passes", default="1,2,4", help="pass counts of the joint fits")
     ap.add_argument("--save", default=None, help="write the estimates to this .npz")
     args = ap.parse_args()
@@ -92,6 +92,7 @@ def main():
     t0 = time.perf_counter()
     measured = np.asarray(jax.jit(jax.vmap(record))(jnp.asarray(truths), jnp.asarray(seeds)))
     t_records = time.perf_counter() - t0
+    print(f"records: {t_records:.1f} s", flush=True)
 
     # --- fits, vmap batches over the records
     rec = Record(time=np.arange(n) / RATE, acc=measured[0], position=X0 + SPEED * np.arange(n) / RATE)
@@ -110,6 +111,7 @@ def main():
     ones = jnp.ones((truths.shape[0], n))
     theta_w, phi_w = batch(jnp.asarray(starts), jnp.asarray(measured), eye, ones, 1.0)
     t_white = time.perf_counter() - t0
+    print(f"white fits: {t_white:.1f} s", flush=True)
     t0 = time.perf_counter()
     base = noise_model_for(exp)
     models = [None] * truths.shape[0]
@@ -125,6 +127,7 @@ def main():
         theta, phi_g = batch(theta, jnp.asarray(measured), jnp.asarray(base.eigvecs.T), inv_sd,
                              1.0)
     t_gls = time.perf_counter() - t0
+    print(f"correlated fits: {t_gls:.1f} s", flush=True)
 
     # --- covariances and the table
     out = {}
