@@ -35,7 +35,7 @@ from ._pytree import check_range
 from .contact import ExactContact, SmoothContact
 from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, _travel, plan_run, simulate
 from .modal import ModeCounts
-from .record import Record
+from .record import Record, speed_range
 from .scenario import Scenario
 from .settlement import check_on_track
 from .track import Track
@@ -115,6 +115,7 @@ class Experiment:
             check_range("band[0]", lo, 0.0, unit="Hz")
             check_range("band[1]", hi, lo, nyq, lo_open=True, unit="Hz")
             band = (lo, hi)
+        record.check_no_gaps()
         exp = cls(record=record, speed=float(speed), x0=float(x0), track=track,
                   vehicle=vehicle, modes=ModeCounts.for_track(track) if modes is None else modes,
                   dt=float(dt), contact=SmoothContact() if contact is None else contact,
@@ -147,9 +148,7 @@ class Experiment:
     @property
     def speed_range(self):
         """(lowest, highest) m/s of the leading wheelset over the record."""
-        t = self.record.elapsed
-        v = self.speed + self.acceleration * t + 0.5 * self.jerk * t**2
-        return float(np.min(v)), float(np.max(v))
+        return speed_range(self.record.elapsed, self.speed, self.acceleration, self.jerk)
 
     def _check_on_track(self):
         plan = plan_run(self.track, self.vehicle, x0=self.x0, speed=self.speed, dt=self.dt,

@@ -41,12 +41,16 @@ from ._pytree import check_range
 from .irregularity import chinese_hsr_psd
 
 __all__ = ["NoiseModel", "carbody_transfer", "irregularity_response_psd",
-           "DEFAULT_IRREGULARITY_WAVELENGTHS", "noise_model_for"]
+           "DEFAULT_IRREGULARITY_WAVELENGTHS", "MAX_LEVEL_STD", "noise_model_for"]
 
 # the band of sample_irregularity: what a synthetic record's irregularity holds
 DEFAULT_IRREGULARITY_WAVELENGTHS = (2.0, 200.0)  # m
 # frequency points over the band: 0.01 Hz apart at 300 km/h, far finer than 1 / record length
 DEFAULT_N_FREQ = 4000
+# The largest standard deviation of the estimated irregularity level a fit accepts, as
+# a fraction of the level (and at least of the PSD's published level): past 0.5 a level
+# near the published one cannot be told from no irregularity at all (+-2 sd spans 0-2).
+MAX_LEVEL_STD = 0.5
 
 
 def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0):
@@ -195,8 +199,31 @@ class NoiseModel:
         phi = 0.5 * (a + b)
         _, T = profile(np.array(phi))
         scale = float(T * phi / max(float(np.mean(self.eigvals)), 1e-300))
-        return dataclasses.replace(self, irregularity_scale=scale,
-                                   sensor_std=float(np.sqrt(T * (1.0 - phi))))
+        est = dataclasses.replace(self, irregularity_scale=scale,
+                                  sensor_std=float(np.sqrt(T * (1.0 - phi))))
+        sd, bound = est.level_std()[0], MAX_LEVEL_STD * max(scale, 1.0)
+        if not sd <= bound:
+            raise ValueError(
+                f"the irregularity level cannot be estimated from this record: {scale:.3g} "
+                f"+- {sd:.3g} times the PSD (Fisher information of {self.n} samples; it must "
+                f"be known to +-{bound:.3g}). The record is too short for its irregularity "
+                "response to be told from sensor noise: give a longer record, or "
+                "noise='white' (--noise white)")
+        return est
+
+    def level_std(self):
+        """Standard deviations of (``irregularity_scale``, ``sensor_std``) at these levels,
+        from the Fisher information of the two variance parameters (the Cramer-Rao bound):
+        ``I = 1/2 sum_k d_a v_k d_b v_k / v_k^2`` over the variances ``v_k``."""
+        v = np.maximum(self.variances(), 1e-300)
+        d = np.stack([self.eigvals, np.ones_like(self.eigvals)])  # d v / d(scale, sensor^2)
+        info = 0.5 * (d / v) @ (d / v).T
+        cov = np.linalg.pinv(info)
+        sd_scale = float(np.sqrt(max(cov[0, 0], 0.0)))
+        sd_var = float(np.sqrt(max(cov[1, 1], 0.0)))
+        # delta method on sigma = sqrt(sigma^2); with no sensor noise, the bound on sigma^2
+        sd_sensor = sd_var / (2.0 * self.sensor_std) if self.sensor_std > 0 else math.sqrt(sd_var)
+        return sd_scale, sd_sensor
 
     def describe(self) -> dict:
         """What goes into fit.json: the hyperparameters and how R was made."""
@@ -207,6 +234,8 @@ class NoiseModel:
                 "irregularity_scale": self.irregularity_scale,
                 "irregularity_rms_factor": math.sqrt(max(self.irregularity_scale, 0.0)),
                 "sensor_std_m_s2": self.sensor_std,
+                "irregularity_scale_std": self.level_std()[0],
+                "sensor_std_std_m_s2": self.level_std()[1],
                 "irregularity_response_rms_m_s2": math.sqrt(
                     max(self.irregularity_scale * float(np.mean(self.eigvals)), 0.0)),
                 **self.info}

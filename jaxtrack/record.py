@@ -17,13 +17,16 @@ import pathlib
 import numpy as np
 
 __all__ = ["Record", "read_record", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
-           "MAX_POSITION_DEVIATION"]
+           "MAX_POSITION_DEVIATION", "MAX_STEP_RATIO"]
 
 REQUIRED_COLUMNS = ("time_s", "carbody_acc_m_s2")
 OPTIONAL_COLUMNS = ("position_m",)
 # A fit needs the passage itself sampled, not a handful of points: 20 samples is
 # well under any real record (a 500 Hz accelerometer gives 20 samples in 40 ms).
 MIN_SAMPLES = 20
+# Accelerometers sample at a fixed rate (jitter of a few per cent at most): a time
+# step more than 3 times the median one means samples are missing.
+MAX_STEP_RATIO = 3.0
 # The model follows the record's positions smoothed by a cubic in time (constant
 # jerk: braking or accelerating that changes within the record); a position further
 # than this (m) from the smoothed motion is a jump (an odometer reset, a missed
@@ -55,6 +58,21 @@ class Record:
     def is_uniform(self, rtol: float = 1e-6) -> bool:
         steps = np.diff(self.time)
         return bool(np.all(np.abs(steps - steps.mean()) <= rtol * steps.mean()))
+
+    def check_no_gaps(self) -> None:
+        """Refuse a record with samples missing: a time step over ``MAX_STEP_RATIO`` times
+        the median step, with the rows named."""
+        steps = np.diff(self.time)
+        typical = float(np.median(steps))
+        big = steps > MAX_STEP_RATIO * typical
+        if big.any():
+            row = int(np.argmax(big))
+            raise ValueError(
+                f"{self.source}: a gap in time_s: {steps[row]:.6g} s between rows {row + 2} and "
+                f"{row + 3} ({self.time[row]!r} s, {self.time[row + 1]!r} s), more than "
+                f"{MAX_STEP_RATIO:g} times the median step {typical:.6g} s ({int(big.sum())} "
+                "gap(s) in all); samples are missing there: fit the parts on either side as "
+                "separate records")
 
     def kinematics(self, speed=None, x0=None):
         """``(speed, x0, acceleration, jerk)`` of the leading wheelset at the first sample (m/s,
@@ -106,9 +124,13 @@ class Record:
     def speed_range(self, speed=None, x0=None):
         """(lowest, highest) speed of the leading wheelset over the record (m/s)."""
         v0, _, acc, jerk = self.kinematics(speed, x0)
-        t = self.elapsed
-        v = v0 + acc * t + 0.5 * jerk * t**2
-        return float(v.min()), float(v.max())
+        return speed_range(self.elapsed, v0, acc, jerk)
+
+
+def speed_range(t, v0, acc, jerk):
+    """(lowest, highest) of the cubic motion's speed v0 + acc t + jerk t^2 / 2 over ``t`` (m/s)."""
+    v = v0 + acc * np.asarray(t) + 0.5 * jerk * np.asarray(t) ** 2
+    return float(np.min(v)), float(np.max(v))
 
 
 def _check_series(time, acc, position, source):

@@ -314,6 +314,16 @@ def test_impossible_positions_are_refused_with_the_row(change, match):
         Record(time=t, acc=np.zeros(400), position=pos).kinematics()
 
 
+def test_a_record_with_a_gap_is_refused_with_its_rows():
+    t = np.delete(np.arange(250) / 500.0, np.arange(200, 210))  # 10 samples lost
+    rec = Record(time=t, acc=np.zeros(t.size), position=X0 + SPEED * t)
+    with pytest.raises(ValueError, match=r"a gap in time_s: 0.022 s between rows 201 and 202 "
+                                         r".*median step 0.002 s"):
+        _experiment(rec)
+    jitter = np.arange(250) / 500.0 + np.random.default_rng(0).uniform(-4e-4, 4e-4, 250)
+    _experiment(Record(time=jitter, acc=np.zeros(250), position=X0 + SPEED * jitter))
+
+
 def test_a_record_whose_train_stops_is_refused():
     t = np.arange(400) / 500.0
     pos = X0 + 0.3 * t - 0.5 * 1.0 * t**2  # stops at 0.3 s and would reverse

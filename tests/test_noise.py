@@ -78,6 +78,29 @@ def test_estimate_recovers_the_levels_it_was_drawn_with():
     assert e.irregularity_scale * np.mean(base.eigvals) < 0.1 * 0.03**2
 
 
+def test_level_std_is_the_scatter_of_the_estimates():
+    """The Fisher-information standard deviation of the irregularity level agrees with the
+    spread of its maximum-likelihood estimates over 300 independent draws."""
+    base = _toy_model()
+    truth = NoiseModel(base.eigvals, base.eigvecs, irregularity_scale=2.5, sensor_std=0.02)
+    scale = np.array([base.estimate(r).irregularity_scale for r in _draws(truth, 300, seed=4)])
+    sd_scale, sd_sensor = truth.level_std()
+    assert np.std(scale) == pytest.approx(sd_scale, rel=0.2)
+    assert 0 < sd_sensor < 0.1 * 0.02
+
+
+def test_a_record_too_short_for_the_levels_is_refused():
+    """20 samples over 4 ms: the irregularity response is one slow offset, its level one
+    draw of a chi-square; the estimate is refused with the reason."""
+    f = np.linspace(0.5, 40.0, 2000)
+    S = 1e-3 / (1.0 + ((f - 1.1) / 0.6) ** 2) + 2e-6
+    short = NoiseModel.from_spectrum(np.arange(20) / 5000.0, f, f[1] - f[0], S)
+    truth = NoiseModel(short.eigvals, short.eigvecs, irregularity_scale=1.0, sensor_std=0.02)
+    with pytest.raises(ValueError, match="irregularity level cannot be estimated from this "
+                                         "record.*20 samples.*too short"):
+        short.estimate(_draws(truth, 1, seed=0)[0])
+
+
 def test_estimate_names_a_bad_residual():
     with pytest.raises(ValueError, match="residual must be 400 finite values"):
         _toy_model().estimate(np.full(400, np.nan))
