@@ -1,6 +1,8 @@
 """Are the fitted uncertainties honest? Twin records with random irregularity, in vmap batches.
 
     python benchmarks/bench_calibration.py [--seeds 12] [--lead-in-m 150] [--passes 1,2,4]
+        [--shapes 6/8,10/12,15/25] [--source irregularity|gaussian] [--start off|truth]
+        [--save FILE.npz]
 
 Records: for each of three settlements (6 mm / 8 m, 10 mm / 12 m, 15 mm / 25 m) and
 ``--seeds`` independent seeds, the full nonlinear model (exact contact, coarse
@@ -29,6 +31,17 @@ shape and for all records; then the time per fit. Last, several passes: the
 10 mm / 12 m records grouped into joint fits of 1, 2, 4 passes (``fit`` with a
 list of experiments, each pass its own noise levels), with the median standard
 deviation and the coverage at each count.
+
+``--source gaussian`` is the control experiment: the records are the clean
+settled response (exact contact, no irregularity) plus a draw from the noise
+model itself (N(0, R + sigma^2 I), PSD at its published level, sigma = 5 % of the
+clean RMS). The noise model is then exactly right, and what remains of any
+miscalibration is the fit's own: the nonlinearity of the response in the
+parameters (the Gauss-Newton covariance is a linearisation) and the estimated
+levels. ``--start truth`` starts every fit at the truth. After the fits it prints
+how many are still moving at the last Levenberg-Marquardt step and in how many
+the GLS objective is lower at the truth than at the estimate (a secondary
+minimum, or a fit stopped early).
 """
 
 import argparse
@@ -59,8 +72,18 @@ def main():
     ap.add_argument("--lm-steps", type=int, default=inverse.DEFAULT_LM_STEPS)
     ap.add_argument("--lead-in-m", type=float, default=100.0)
     ap.add_argument("--passes", default="1,2,4", help="pass counts of the joint fits")
+    ap.add_argument("--shapes", default=",".join(f"{1e3 * a:g}/{w:g}" for a, w in SHAPES),
+                    help="settlements as amplitude_mm/wavelength_m, comma-separated")
+    ap.add_argument("--source", choices=("irregularity", "gaussian"), default="irregularity",
+                    help="what the noise in the records is (gaussian: a draw from the noise "
+                         "model, the control experiment)")
+    ap.add_argument("--start", choices=("off", "truth"), default="off",
+                    help="where each fit starts: 20 %% / 15 %% / 1 m off the truth (default), "
+                         "or at the truth (what a perfect global search would give)")
     ap.add_argument("--save", default=None, help="write the estimates to this .npz")
     args = ap.parse_args()
+    shapes = tuple((1e-3 * float(a), float(w))
+                   for a, w in (v.split("/") for v in args.shapes.split(",")))
     jax.config.update("jax_enable_x64", True)
     LEAD_IN = args.lead_in_m
     # room for the lead-in and the rear wheelset behind it, and the run past the section
@@ -76,30 +99,41 @@ def main():
     start = X0 - SPEED * n_lead / RATE
 
     # --- records, one vmap batch
-    truths = np.array([(a, w, CENTRE) for a, w in SHAPES for _ in range(args.seeds)])
+    truths = np.array([(a, w, CENTRE) for a, w in shapes for _ in range(args.seeds)])
     seeds = np.arange(truths.shape[0])
     draft = Record(time=t_model, acc=np.zeros(t_model.size), position=start + SPEED * t_model)
     maker = Experiment.from_record(draft, track=track, vehicle=vehicle, modes=modes, dt=dt,
                                    contact=jt.ExactContact())
 
+    gaussian = args.source == "gaussian"
+
     def record(p, seed):
-        irr = jt.sample_irregularity(jax.random.PRNGKey(1000 + seed), track.x_start, track.x_end)
-        m = Experiment(**{**maker.__dict__, "irregularity": irr})
+        if gaussian:
+            m = maker
+        else:
+            irr = jt.sample_irregularity(jax.random.PRNGKey(1000 + seed), track.x_start,
+                                         track.x_end)
+            m = Experiment(**{**maker.__dict__, "irregularity": irr})
         clean = m._model(jt.CosineSettlement(p[0], p[1], p[2]))[n_lead:]
         sigma = NOISE * jnp.sqrt(jnp.mean(clean**2))
         return clean + sigma * jax.random.normal(jax.random.PRNGKey(seed), clean.shape)
 
     t0 = time.perf_counter()
     measured = np.asarray(jax.jit(jax.vmap(record))(jnp.asarray(truths), jnp.asarray(seeds)))
-    t_records = time.perf_counter() - t0
-    print(f"records: {t_records:.1f} s", flush=True)
-
-    # --- fits, vmap batches over the records
     rec = Record(time=np.arange(n) / RATE, acc=measured[0], position=X0 + SPEED * np.arange(n) / RATE)
     exp = Experiment.from_record(rec, track=track, vehicle=vehicle, modes=modes, dt=dt)
+    base = noise_model_for(exp)
+    if gaussian:  # + the irregularity response drawn from the noise model at the PSD's level
+        xi = np.random.default_rng(7).standard_normal(measured.shape)
+        measured = measured + (xi * np.sqrt(base.eigvals)) @ base.eigvecs.T
+    t_records = time.perf_counter() - t0
+    print(f"records ({args.source}): {t_records:.1f} s", flush=True)
+
+    # --- fits, vmap batches over the records
     profile = jt.CosineProfile(WINDOW)
-    starts = np.stack([profile.to_unconstrained(p * [0.8, 1.15, 1.0] + [0, 0, 1.0])
-                       for p in truths])
+    off = (np.array([0.8, 1.15, 1.0]), np.array([0.0, 0.0, 1.0])) if args.start == "off" else \
+        (np.ones(3), np.zeros(3))
+    starts = np.stack([profile.to_unconstrained(p * off[0] + off[1]) for p in truths])
     solve = inverse._gls_solver(exp, profile, args.lm_steps)
     batch1 = jax.jit(jax.vmap(solve, in_axes=(0, (0,), (None,), (0,), None)))
 
@@ -113,7 +147,6 @@ def main():
     t_white = time.perf_counter() - t0
     print(f"white fits: {t_white:.1f} s", flush=True)
     t0 = time.perf_counter()
-    base = noise_model_for(exp)
     models = [None] * truths.shape[0]
     theta = theta_w
     for _ in range(inverse.DEFAULT_GLS_ROUNDS):
@@ -128,6 +161,27 @@ def main():
                              1.0)
     t_gls = time.perf_counter() - t0
     print(f"correlated fits: {t_gls:.1f} s", flush=True)
+    for label, phi in (("white", phi_w), ("correlated (last round)", phi_g)):
+        phi = np.asarray(phi)
+        moving = np.abs(phi[:, -1] - phi[:, -2]) > 1e-6 * np.abs(phi[:, -1])
+        print(f"  {label}: {moving.sum()} of {moving.size} fits still moving at the last "
+              f"Levenberg-Marquardt step (relative change > 1e-6)")
+
+    # --- local minima: is the GLS objective lower at the truth than at the estimate?
+    Ut = jnp.asarray(base.eigvecs.T)
+
+    def objective(p, meas, w):
+        r = w * (Ut @ (exp.predict(profile.settlement(p)) - meas))
+        return 0.5 * r @ r
+
+    objective = jax.jit(jax.vmap(objective))
+    P = jax.vmap(profile.to_physical)(theta)
+    at_truth = np.asarray(objective(jnp.asarray(truths), jnp.asarray(measured), inv_sd))
+    at_est = np.asarray(objective(P, jnp.asarray(measured), inv_sd))
+    local = at_truth < at_est - 1e-9 * np.abs(at_est)
+    print(f"  correlated: the objective is lower at the truth than at the estimate (a local "
+          f"minimum) in {local.sum()} of {local.size} fits: records {np.flatnonzero(local)}",
+          flush=True)
 
     # --- covariances and the table
     out = {}
@@ -141,12 +195,12 @@ def main():
             std.append(np.sqrt(np.diag(cov)))
         out[label] = (np.array(est), np.array(std))
 
-    print(f"{truths.shape[0]} twin records ({args.seeds} seeds x {len(SHAPES)} shapes), "
+    print(f"{truths.shape[0]} twin records ({args.seeds} seeds x {len(shapes)} shapes), "
           f"{n} samples at {RATE:g} Hz, {3.6 * SPEED:g} km/h, coarse resolution, 5 % noise, "
-          f"random irregularity; fits in vmap batches of {truths.shape[0]}")
+          f"{'Gaussian noise from the noise model' if gaussian else 'random irregularity'}; fits in vmap batches of {truths.shape[0]}")
     names = ("amplitude", "wavelength", "centre")
     groups = [(f"{1e3 * a:g} mm / {w:g} m", np.isclose(truths[:, 0], a) & np.isclose(truths[:, 1], w))
-              for a, w in SHAPES] + [("all", np.ones(truths.shape[0], bool))]
+              for a, w in shapes] + [("all", np.ones(truths.shape[0], bool))]
     if args.save:
         np.savez(args.save, truths=truths, **{f"{k}_{n}": v for k, (e, sd) in out.items()
                                               for n, v in (("est", e), ("std", sd))})
@@ -210,7 +264,7 @@ def main():
           f"{np.median(sensors):.3g} m/s^2")
     k = truths.shape[0]
     print(f"time: records {t_records:.1f} s; white fits {t_white:.1f} s ({t_white / k:.2f} s per "
-          f"fit, compile included); noise basis + GLS {t_gls:.1f} s ({t_gls / k:.2f} s per fit); "
+          f"fit, compile included); GLS {t_gls:.1f} s ({t_gls / k:.2f} s per fit); "
           f"joint fits {t_passes:.1f} s; "
           f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
