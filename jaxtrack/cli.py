@@ -32,6 +32,47 @@ def _enable_x64():
     jax.config.update("jax_enable_x64", True)
 
 
+CACHE_ENV = "JAXTRACK_CACHE_DIR"
+
+
+def compilation_cache_dir() -> pathlib.Path | None:
+    """Where the CLI keeps JAX's persistent compilation cache (None: off).
+
+    ``$JAXTRACK_CACHE_DIR`` if set (an empty value or ``off`` turns the cache
+    off), else ``$XDG_CACHE_HOME/jaxtrack/xla``, else ``~/.cache/jaxtrack/xla``.
+    The cache only holds compiled programs keyed by their exact computation and
+    the JAX/XLA version, so deleting it at any time is safe: the next call
+    compiles again.
+    """
+    import os
+
+    given = os.environ.get(CACHE_ENV)
+    if given is not None:
+        return None if given.strip().lower() in ("", "off", "0", "none") else pathlib.Path(given)
+    base = os.environ.get("XDG_CACHE_HOME") or pathlib.Path.home() / ".cache"
+    return pathlib.Path(base) / "jaxtrack" / "xla"
+
+
+def _enable_compilation_cache():
+    """A second call with the same model loads its compiled programs instead of compiling."""
+    import jax
+
+    where = compilation_cache_dir()
+    if where is None:
+        return
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+    except OSError as err:  # a read-only home: run without the cache rather than fail
+        print(f"jaxtrack: compilation cache off ({where}: {err.strerror})", file=sys.stderr)
+        return
+    jax.config.update("jax_compilation_cache_dir", str(where))
+    # every program: the model's small ones (static solve, initial state) compile in well
+    # under JAX's default 1 s threshold, and together they are much of a call's start-up;
+    # a threshold would also make what is stored depend on the machine's load
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
 # the defaults of the paper's example, from the library's own
 _PAPER = {f.name: f.default for f in dataclasses.fields(CosineSettlement)}
 
@@ -616,6 +657,7 @@ def main(argv=None) -> int:
     p.set_defaults(func=_cmd_fit)
     args = parser.parse_args(argv)
     _enable_x64()
+    _enable_compilation_cache()
     try:
         return args.func(args)
     except (ValueError, FloatingPointError) as err:

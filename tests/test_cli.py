@@ -119,7 +119,10 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
                  "--noise", "0.05", "--seed", "3", "--x0-m", "25", *model,
                  "--out", str(record)]) == 0
     out = tmp_path / "fit"
-    assert main(["fit", str(record), "--start", "7,13,43", *model, "--out", str(out)]) == 0
+    # no irregularity in this record: its noise is white (the correlated default is
+    # exercised in test_noise)
+    assert main(["fit", str(record), "--start", "7,13,43", "--noise", "white", *model,
+                 "--out", str(out)]) == 0
     summary = json.loads((out / "fit.json").read_text())
     for key in ("amplitude_mm", "wavelength_m", "centre_m", "amplitude_mm_std",
                 "wavelength_m_std", "centre_m_std", "loss", "iterations", "converged"):
@@ -132,10 +135,7 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
     # positions came from the record: its speed and start, not the defaults
     assert summary["speed_kmh"] == pytest.approx(300.0, rel=1e-9)
     assert summary["x0_m"] == pytest.approx(25.0, abs=1e-9)
-    # the default noise model, its levels and the least-squares stage beside it
-    assert summary["noise"]["model"] == "correlated"
-    assert summary["noise"]["sensor_std_m_s2"] > 0
-    assert set(summary["white_fit"]) >= {"amplitude_mm", "amplitude_mm_std"}
+    assert summary["noise"]["model"] == "white"
     assert summary["slab_joint_m"] == pytest.approx(2.5)
     assert (out / "fit_acceleration.png").stat().st_size > 10_000
     assert (out / "fit_profile.png").stat().st_size > 10_000
@@ -158,3 +158,40 @@ def test_run_command_with_a_train(tmp_path, capsys):
     data = np.load(out / "dynamic_contact_failure.npz")
     assert data["wheel_force_kN"].shape[1] == 8 and data["carbody_acc_m_s2"].shape[1] == 2
     assert "x 2 cars" in capsys.readouterr().out
+
+
+def test_compilation_cache_is_filled_reused_and_can_be_turned_off(tmp_path):
+    """Each CLI process stores its compiled programs in the cache directory; a second process
+    with the same model writes the same results (loading, not compiling, is what makes it
+    faster: benchmarks/bench_cli.py); JAXTRACK_CACHE_DIR=off leaves no cache."""
+    import os
+    import subprocess
+    import sys
+
+    cache = tmp_path / "cache"
+
+    def static(out, where):
+        env = {**os.environ, "JAXTRACK_CACHE_DIR": str(where)}
+        subprocess.run([sys.executable, "-m", "jaxtrack.cli", "static", "--out", str(out)],
+                       env=env, check=True, capture_output=True, cwd=tmp_path)
+        return (out / "static.json").read_bytes()
+
+    first = static(tmp_path / "a", cache)
+    entries = sorted(p.name for p in cache.iterdir())
+    assert entries, "the first call stored nothing"
+    assert static(tmp_path / "b", cache) == first
+    assert sorted(p.name for p in cache.iterdir()) == entries  # all found: nothing new stored
+    static(tmp_path / "c", "off")
+    assert not (tmp_path / "off").exists()
+
+
+def test_cache_directory_follows_the_environment(monkeypatch, tmp_path):
+    from jaxtrack.cli import compilation_cache_dir
+
+    monkeypatch.setenv("JAXTRACK_CACHE_DIR", str(tmp_path / "x"))
+    assert compilation_cache_dir() == tmp_path / "x"
+    monkeypatch.setenv("JAXTRACK_CACHE_DIR", "off")
+    assert compilation_cache_dir() is None
+    monkeypatch.delenv("JAXTRACK_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert compilation_cache_dir() == tmp_path / "xdg" / "jaxtrack" / "xla"

@@ -1,0 +1,63 @@
+"""A CLI call as a whole process: without the compilation cache, cold, then warm.
+
+    python benchmarks/bench_cli.py [--command run] [--repeat 2]
+
+Each call is a fresh ``python -m jaxtrack.cli ...`` process (start-up, imports,
+compilation, the runs, figures), timed from outside. Three settings:
+
+* ``off``: ``JAXTRACK_CACHE_DIR=off``, every call compiles everything (the
+  behaviour before the cache);
+* ``cold``: an empty cache directory (the first call on a machine: compiles and
+  stores);
+* ``warm``: the same directory again (the second call: loads the compiled
+  programs).
+
+Printed: seconds per call for each, the warm/off ratio, the cache's size, and
+the peak RSS of the child processes.
+"""
+
+import argparse
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def call(argv, cache, out):
+    env = {**os.environ, "JAXTRACK_CACHE_DIR": cache}
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "jaxtrack.cli", *argv, "--out", out], env=env,
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--command", default="run", help="CLI command and its arguments, as one string")
+    ap.add_argument("--repeat", type=int, default=2, help="warm and off calls each (default 2)")
+    args = ap.parse_args()
+    argv = args.command.split()
+    work = tempfile.mkdtemp(prefix="bench-cli-")
+    cache = os.path.join(work, "cache")
+    try:
+        off = [call(argv, "off", os.path.join(work, f"off{k}")) for k in range(args.repeat)]
+        cold = call(argv, cache, os.path.join(work, "cold"))
+        size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(cache) for f in fs)
+        n = sum(len(fs) for _, _, fs in os.walk(cache))
+        warm = [call(argv, cache, os.path.join(work, f"warm{k}")) for k in range(args.repeat)]
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    best_off, best_warm = min(off), min(warm)
+    print(f"jaxtrack {args.command} as a whole process (best of {args.repeat}):")
+    print(f"  cache off  {best_off:6.1f} s   (all calls: {', '.join(f'{v:.1f}' for v in off)})")
+    print(f"  cold cache {cold:6.1f} s   (compiles and stores {n} programs, {size / 2**20:.1f} MiB)")
+    print(f"  warm cache {best_warm:6.1f} s   (all calls: {', '.join(f'{v:.1f}' for v in warm)})")
+    print(f"  warm / off = {best_warm / best_off:.2f}; peak RSS of a call "
+          f"{resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
