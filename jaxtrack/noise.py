@@ -227,6 +227,7 @@ class NoiseModel:
 
     def describe(self) -> dict:
         """What goes into fit.json: the hyperparameters and how R was made."""
+        sd_scale, sd_sensor = self.level_std()
         return {"model": "correlated",
                 "description": "car-body response to random track irregularity (the model "
                                "linearised on the unsettled track x the PSD) + white sensor "
@@ -234,8 +235,8 @@ class NoiseModel:
                 "irregularity_scale": self.irregularity_scale,
                 "irregularity_rms_factor": math.sqrt(max(self.irregularity_scale, 0.0)),
                 "sensor_std_m_s2": self.sensor_std,
-                "irregularity_scale_std": self.level_std()[0],
-                "sensor_std_std_m_s2": self.level_std()[1],
+                "irregularity_scale_std": sd_scale,
+                "sensor_std_std_m_s2": sd_sensor,
                 "irregularity_response_rms_m_s2": math.sqrt(
                     max(self.irregularity_scale * float(np.mean(self.eigvals)), 0.0)),
                 **self.info}
