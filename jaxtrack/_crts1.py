@@ -18,7 +18,7 @@ import numpy as np
 
 from ._xla import as_slice
 from .influence import chord_flexibility, simply_supported_point, simply_supported_uniform
-from .modal import free_free_roots, free_free_shapes, sine_shapes
+from .modal import MirroredSines, free_free_roots, free_free_shapes, sine_shapes
 
 
 class StaticOperators(NamedTuple):
@@ -171,8 +171,8 @@ def base_deflection_at(track, result, x):
 class _Layout(NamedTuple):
     """What the modal track takes from the layout alone (numpy, read-only)."""
 
-    rail_shapes: np.ndarray  # (N, nr) unit mean-square sines at the fasteners
-    base_shapes: np.ndarray  # (M, nb) at the subgrade nodes
+    rail: MirroredSines  # unit mean-square sines at the fasteners
+    base: MirroredSines  # at the subgrade nodes
     slab_shapes: np.ndarray  # (n2, ns) unit mean-square free-free modes at the mortar nodes
     rail_integral: np.ndarray  # (nr,) integral of each unit rail sine over the track, m
     base_integral: np.ndarray  # (nb,)
@@ -193,10 +193,6 @@ def _layout(geometry_key, modes_key) -> _Layout:
     nr, ns, nb = modes_key
     L = n_slabs * period
 
-    def sines(x, k_max):
-        k = np.arange(1, k_max + 1)
-        return np.sqrt(2.0) * np.sin(np.pi * k * (np.asarray(x) - x_start)[:, None] / L)
-
     def sine_integral(k_max):  # sqrt(2) sin integrates to sqrt(2) L (1 - cos k pi) / (k pi)
         k = np.arange(1, k_max + 1)
         return np.sqrt(2.0) * L * (1.0 - np.cos(k * np.pi)) / (k * np.pi)
@@ -211,7 +207,8 @@ def _layout(geometry_key, modes_key) -> _Layout:
     expected = (np.arange(n)[:, None] * per + first + np.arange(n2)[None, :]).ravel()
     if not np.array_equal(geo.slab_base_node, expected):
         raise AssertionError("unexpected mortar layout")
-    out = _Layout(sines(geo.x_rail, nr), sines(geo.x_base, nb),
+    out = _Layout(MirroredSines.at(geo.x_rail - x_start, L, nr),
+                  MirroredSines.at(geo.x_base - x_start, L, nb),
                   free_free_shapes(local, slab_length, ns - 2), sine_integral(nr),
                   sine_integral(nb), np.asarray(free_free_roots(ns - 2)),
                   as_slice(np.asarray(geo.fastener_slab_node[:n1])), per, first,
@@ -220,6 +217,15 @@ def _layout(geometry_key, modes_key) -> _Layout:
         if isinstance(arr, np.ndarray):
             arr.flags.writeable = False
     return out
+
+
+class TrackForces(NamedTuple):
+    """What ``ModalTrack.forces`` returns, in point order."""
+
+    rail: jnp.ndarray  # (N,) m, the rail at the fasteners
+    fastener: jnp.ndarray  # (N,) N
+    mortar: jnp.ndarray  # (n, n2) N
+    subgrade: jnp.ndarray  # (M,) N
 
 
 class ModalTrack:
@@ -242,8 +248,9 @@ class ModalTrack:
 
         self.rail_norm = 1.0 / jnp.sqrt(track.rail_mass * L)
         base_norm = 1.0 / jnp.sqrt(track.base_mass * L)
-        self.Phi_r = jnp.asarray(lay.rail_shapes) * self.rail_norm  # (N, nr)
-        self.Phi_b = jnp.asarray(lay.base_shapes) * base_norm  # (M, nb)
+        self._base_norm = base_norm
+        self._rail_halves = jnp.asarray(lay.rail.halves) * self.rail_norm
+        self._base_halves = jnp.asarray(lay.base.halves) * base_norm
         k_r = np.arange(1, self.nr + 1)
         k_b = np.arange(1, self.nb + 1)
         self.w2_r = track.rail_EI / track.rail_mass * (k_r * np.pi / L) ** 4
@@ -253,6 +260,10 @@ class ModalTrack:
 
         ls, ms = track.slab_length, track.slab_mass
         self.Xs = jnp.asarray(lay.slab_shapes) / jnp.sqrt(ms * ls)  # (n2, ns)
+        # (ns, n2), and the fasteners' rows stacked on the mortar nodes' rows: each
+        # slab product is then one dot with a matrix in the order it is read
+        self._slab_modes = jnp.asarray(np.ascontiguousarray(lay.slab_shapes.T)) / jnp.sqrt(ms * ls)
+        self._slab_loads = jnp.concatenate([self.Xs[lay.fast_local], -self.Xs])  # (n1 + n2, ns)
         self.fast_local = lay.fast_local
         beta = lay.slab_roots / ls
         self.w2_s = jnp.concatenate([jnp.zeros(2), track.slab_EI / ms * beta**4])
@@ -274,7 +285,12 @@ class ModalTrack:
     @property
     def subgrade_shapes(self):
         """(M, modes of ``subgrade``) the subgrade layer's modes at the subgrade nodes."""
-        return self.Phi_b
+        return jnp.asarray(self._lay.base.dense().T) * self._base_norm
+
+    @property
+    def rail_modes(self):
+        """(nr, N) the rail's modes at the fasteners."""
+        return jnp.asarray(self._lay.rail.dense()) * self.rail_norm
 
     def split(self, X):
         """Track state -> (rail (nr,), slabs (n, ns), base (nb,))."""
@@ -286,20 +302,21 @@ class ModalTrack:
         return sine_shapes(jnp.asarray(x) - self.geo.x_start, self.track.length,
                            self.nr) * self.rail_norm
 
-    def forces(self, X, V, z0, contact):
-        """(rail at the fasteners, fastener, mortar, subgrade forces), compression positive.
+    def forces(self, X, V, z0, contact) -> TrackForces:
+        """The rail at the fasteners (m) and the spring forces (N, compression positive).
 
-        ``z0`` is the settled subgrade relative to the end line at the subgrade
-        nodes. States are stacked as rows, (2, modes), and multiplied from the
-        left into (modes, points) shape matrices: on XLA's CPU backend that is
-        ~5x faster than the column layout, (points, modes) @ (modes, 2).
+        ``z0`` (M,) is the settled subgrade relative to the end line at the
+        subgrade nodes. States are stacked as rows, (2, modes), and multiplied
+        from the left into (modes, points) matrices stored in that order: on
+        XLA's CPU backend (jaxlib 0.10, YNNPACK dots) a transposed matrix is
+        repacked on every step, 3.5x slower (bench_dynamics.py --kernels).
         """
-        t = self.track
+        t, lay = self.track, self._lay
         qr, T, qb = self.split(X)
         vr, vT, vb = self.split(V)
-        zr = jnp.stack([qr, vr]) @ self.Phi_r.T  # (2, N): displacement, velocity
-        zs = jnp.stack([T, vT]) @ self.Xs.T  # (2, n, n2)
-        zb = jnp.stack([qb, vb]) @ self.Phi_b.T  # (2, M)
+        zr = lay.rail.synthesise(self._rail_halves, jnp.stack([qr, vr]))  # (2, N): disp., vel.
+        zs = jnp.stack([T, vT]) @ self._slab_modes  # (2, n, n2)
+        zb = lay.base.synthesise(self._base_halves, jnp.stack([qb, vb]))  # (2, M)
         d1 = zr - zs[:, :, self.fast_local].reshape(2, -1)
         f1 = t.fastener_stiffness * d1[0] + t.fastener_damping * d1[1]
         d2 = zs - self._base_under_slabs(zb)
@@ -307,18 +324,23 @@ class ModalTrack:
         gap = zb[0] - z0
         f3 = (t.subgrade_stiffness * contact.compression(gap)
               + t.subgrade_damping * contact.engagement(gap) * zb[1])
-        return zr[0], f1, f2, f3
+        return TrackForces(zr[0], f1, f2, f3)
 
-    def accelerations(self, X, forces, wheel_shapes, wheel_forces):
+    def without_subgrade(self, forces: TrackForces) -> TrackForces:
+        return forces._replace(subgrade=jnp.zeros_like(forces.subgrade))
+
+    def accelerations(self, X, forces: TrackForces, wheel_shapes, wheel_forces):
         """(n_track,) modal accelerations from ``forces()`` and the wheel loads on the rail."""
-        _, f1, f2, f3 = forces
+        lay = self._lay
         qr, T, qb = self.split(X)
-        Ar = self.grav_r - f1 @ self.Phi_r + wheel_forces @ wheel_shapes - self.w2_r * qr
-        f1_slab = f1.reshape(self.n, self.n1)
-        As = (self.grav_s + f1_slab @ self.Xs[self.fast_local] - f2 @ self.Xs
+        Ar = (self.grav_r - lay.rail.project(self._rail_halves, forces.fastener)
+              + wheel_forces @ wheel_shapes - self.w2_r * qr)
+        f1_slab = forces.fastener.reshape(self.n, self.n1)
+        As = (self.grav_s + jnp.concatenate([f1_slab, forces.mortar], axis=1) @ self._slab_loads
               - self.w2_s * T)
-        on_base = self._slabs_onto_base(f2)
-        Ab = self.grav_b + (on_base - f3) @ self.Phi_b - self.w2_b * qb
+        on_base = self._slabs_onto_base(forces.mortar)
+        Ab = (self.grav_b + lay.base.project(self._base_halves, on_base - forces.subgrade)
+              - self.w2_b * qb)
         return jnp.concatenate([Ar, As.ravel(), Ab])
 
     def _base_under_slabs(self, zb):

@@ -394,7 +394,6 @@ class _Model:
         Xt, zv = self.split(X)
         Vt, vv = self.split(V)
         forces = self.tm.forces(Xt, Vt, self.z0, self.contact)
-        _, f1, _, f3 = forces
         xw = self.wheel_x(n)
         shapes = self.tm.rail_shapes_at(xw)
         rail_w = shapes @ Xt[self.tm.rail] + self.line(xw)
@@ -407,7 +406,7 @@ class _Model:
         # one row per step, not one buffer per series: each stacked output is
         # its own kernel inside the scan (column layout: _series_layout)
         out = jnp.concatenate([xw, p, A_veh[self.body_rows], rail_w,
-                               jnp.max(f1)[None], jnp.max(f3)[None]])
+                               jnp.max(forces.fastener)[None], jnp.max(forces.subgrade)[None]])
         return jnp.concatenate([A_track, A_veh]), out
 
     def fields(self, X, V, n):
@@ -437,11 +436,10 @@ class _Model:
         """
         tm = self.tm
         zero = jnp.zeros(self.n_track)
-        no_subgrade = jnp.zeros_like(self.z0)
 
         def linear_part(q):  # everything but the subgrade springs
-            _, f1, f2, _ = tm.forces(q, zero, self.z0, self.contact)
-            return tm.accelerations(q, (None, f1, f2, no_subgrade), wheel_shapes, p0)
+            forces = tm.without_subgrade(tm.forces(q, zero, self.z0, self.contact))
+            return tm.accelerations(q, forces, wheel_shapes, p0)
 
         rhs0 = linear_part(zero)
         K = -jax.jacfwd(linear_part)(zero)  # the linear part is affine in q

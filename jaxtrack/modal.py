@@ -13,13 +13,14 @@ frequencies depend on masses and stiffnesses (JAX, differentiable).
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
 from ._pytree import check_range, pytree_dataclass, static
 
-__all__ = ["ModeCounts", "free_free_roots", "free_free_shapes", "DEFAULT_RAIL_WAVELENGTH",
+__all__ = ["ModeCounts", "MirroredSines", "free_free_roots", "free_free_shapes", "DEFAULT_RAIL_WAVELENGTH",
            "DEFAULT_BASE_WAVELENGTH", "DEFAULT_SLAB_ELASTIC_MODES"]
 
 # Shortest modal wavelength kept in the rail: twice the fastener spacing, so the
@@ -101,5 +102,89 @@ def free_free_shapes(xi: np.ndarray, length: float, n_elastic: int) -> np.ndarra
 
 def sine_shapes(x, length, n):
     """sqrt(2) sin(k pi x / L), k = 1..n: unit mean square over the span."""
-    k = jnp.arange(1, n + 1)
-    return jnp.sqrt(2.0) * jnp.sin(jnp.pi * k * jnp.asarray(x)[..., None] / length)
+    return jnp.sqrt(2.0) * _sin_multiples(jnp.pi * jnp.asarray(x) / length, n)
+
+
+def _sin_multiples(theta, n):
+    """(..., n) sin(k theta), k = 1..n, from about 4 sqrt(n) sines and cosines.
+
+    With k = a b_count + b: sin(k t) = sin(a b_count t) cos(b t) + cos(a b_count t) sin(b t).
+    Inside the time loop this replaces 4 x 240 sines per step by 4 x 64 and an
+    outer product (bench_dynamics.py --kernels: 2.5 against 6.8 us); the error
+    is that of the direct form, a few ulp of the angle.
+    """
+    b_count = int(np.ceil(np.sqrt(n + 1)))
+    a_count = -(-(n + 1) // b_count)
+    theta = jnp.asarray(theta)[..., None]
+    coarse = theta * (b_count * np.arange(a_count))
+    fine = theta * np.arange(b_count)
+    # the sum of two outer products as one (a, 2) @ (2, b) product: written
+    # elementwise, XLA fuses the sines into it and evaluates each one again for
+    # every element that uses it (3.5x slower than the direct sines)
+    left = jnp.stack([jnp.sin(coarse), jnp.cos(coarse)], axis=-1)
+    right = jnp.stack([jnp.cos(fine), jnp.sin(fine)], axis=-2)
+    grid = left @ right
+    return grid.reshape(grid.shape[:-2] + (a_count * b_count,))[..., 1:n + 1]
+
+
+class MirroredSines(NamedTuple):
+    """Sine modes sin(k pi s / L), k = 1..n, on points placed symmetrically about mid-span.
+
+    Mirrored about mid-span, odd-k sines are even and even-k sines are odd, so
+    the (n, P) shape matrix is two (n/2, P/2) blocks: every product with it
+    reads half the numbers. Inside the time loop the four products with the
+    rail and base shapes are most of a step; in halves the default step took
+    22 instead of 32 us (bench_dynamics.py --kernels: 7.4 against 9.9 us for
+    the rail's two products alone). ``halves``
+    holds the odd-k and the even-k rows at the first ``ceil(P/2)`` points (a
+    zero row pads an odd ``n``).
+    """
+
+    halves: np.ndarray  # (2, ceil(n / 2), ceil(P / 2))
+    n_modes: int
+    n_points: int
+
+    @classmethod
+    def at(cls, s, length, n):
+        """``sqrt(2) sin(k pi s / L)`` at ``s`` (m from the left support, increasing)."""
+        s = np.asarray(s, float)
+        if not np.allclose(s + s[::-1], length, rtol=0.0, atol=1e-9 * length):
+            raise ValueError("MirroredSines: the points must be symmetric about mid-span")
+        full = np.sqrt(2.0) * np.sin(np.pi * np.arange(1, n + 1)[:, None] * s[None, :] / length)
+        full = np.pad(full, ((0, n % 2), (0, 0)))
+        h = -(-s.size // 2)
+        halves = np.ascontiguousarray(np.stack([full[0::2, :h], full[1::2, :h]]))
+        halves.flags.writeable = False
+        return cls(halves, int(n), int(s.size))
+
+    def dense(self):
+        """(n, P) the full shape matrix (numpy; for what runs outside the time loop)."""
+        odd, even = self.halves
+        h, m = self.halves.shape[2], self.n_points // 2
+        rows = np.empty((2 * odd.shape[0], self.n_points))
+        rows[0::2, :h], rows[1::2, :h] = odd, even
+        rows[0::2, h:] = odd[:, :m][:, ::-1]
+        rows[1::2, h:] = -even[:, :m][:, ::-1]
+        return rows[:self.n_modes]
+
+    def synthesise(self, halves, q):
+        """(..., P) values at the points of modal amplitudes ``q`` (..., n);
+        ``halves`` is ``self.halves``, scaled (traced)."""
+        q = jnp.asarray(q)
+        lead = q.shape[:-1]
+        q = jnp.concatenate([q, jnp.zeros(lead + (self.n_modes % 2,), q.dtype)], axis=-1)
+        parity = jnp.moveaxis(q.reshape(lead + (-1, 2)), -1, 0)  # (2, ..., n/2)
+        odd, even = jnp.einsum("p...m,pmh->p...h", parity, halves)
+        mirrored = (odd - even)[..., :self.n_points // 2]
+        return jnp.concatenate([odd + even, mirrored[..., ::-1]], axis=-1)
+
+    def project(self, halves, f):
+        """(..., n) modal loads of point loads ``f`` (..., P): the transposed product."""
+        f = jnp.asarray(f)
+        h, m = halves.shape[2], self.n_points // 2
+        near = f[..., :h]
+        far = f[..., ::-1][..., :m]
+        far = jnp.concatenate([far, jnp.zeros(f.shape[:-1] + (h - m,), f.dtype)], axis=-1)
+        parity = jnp.stack([near + far, near - far])  # (2, ..., h)
+        loads = jnp.einsum("pmh,p...h->...mp", halves, parity)  # (..., n/2, 2)
+        return loads.reshape(loads.shape[:-2] + (-1,))[..., :self.n_modes]

@@ -7,7 +7,7 @@ import pytest
 
 import jaxtrack as jt
 from jaxtrack.irregularity import chinese_hsr_psd
-from jaxtrack.modal import free_free_roots, free_free_shapes
+from jaxtrack.modal import MirroredSines, _sin_multiples, free_free_roots, free_free_shapes
 from jaxtrack.vehicle import vehicle_accelerations, vehicle_static_state
 
 
@@ -44,6 +44,47 @@ def test_free_free_shapes_orthonormal():
     w = np.full(xi.size, xi[1] - xi[0])
     w[[0, -1]] /= 2
     np.testing.assert_allclose((X * w[:, None]).T @ X / l, np.eye(12), atol=1e-6)
+
+
+def _symmetric_points(rng, count, length):
+    half = np.sort(rng.uniform(0.0, 0.5 * length, count // 2))
+    return np.concatenate([half, [0.5 * length] * (count % 2), length - half[::-1]])
+
+
+@pytest.mark.parametrize("count,n", [(240, 240), (479, 120), (7, 5), (8, 3), (5, 6)])
+def test_mirrored_sines_are_the_sine_products(count, n):
+    """Both products in halves equal the dense ones built from sin() directly, for even
+    and odd point and mode counts."""
+    rng = np.random.default_rng(count + n)
+    length = 150.0
+    s = _symmetric_points(rng, count, length)
+    sines = MirroredSines.at(s, length, n)
+    direct = np.sqrt(2.0) * np.sin(np.pi * np.arange(1, n + 1)[:, None] * s[None, :] / length)
+    np.testing.assert_allclose(sines.dense(), direct, rtol=0, atol=1e-12)
+    q, f = rng.standard_normal((3, n)), rng.standard_normal((2, count))
+    halves = jnp.asarray(sines.halves)
+    np.testing.assert_allclose(sines.synthesise(halves, q), q @ direct, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(sines.project(halves, f), f @ direct.T, rtol=0, atol=1e-11)
+    # under jit and vmap as in the plain call
+    np.testing.assert_allclose(jax.jit(jax.vmap(sines.synthesise, (None, 0)))(halves, q),
+                               sines.synthesise(halves, q), rtol=1e-14, atol=1e-14)
+
+
+def test_mirrored_sines_refuse_asymmetric_points():
+    with pytest.raises(ValueError, match="symmetric about mid-span"):
+        MirroredSines.at(np.array([1.0, 2.0, 7.0]), 10.0, 4)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 16, 17, 240])
+def test_sin_multiples_are_the_sines(n):
+    theta = np.linspace(-3.0, 3.0, 41)
+    direct = np.sin(np.arange(1, n + 1) * theta[:, None])
+    # a few ulp of the largest angle, n |theta|
+    np.testing.assert_allclose(_sin_multiples(theta, n), direct, rtol=0,
+                               atol=8 * np.finfo(float).eps * 3.0 * n)
+    grad = jax.grad(lambda t: _sin_multiples(t, n).sum())(0.7)
+    np.testing.assert_allclose(grad, np.sum(np.arange(1, n + 1) * np.cos(0.7 * np.arange(1, n + 1))),
+                               rtol=1e-12, atol=1e-12)
 
 
 def test_vehicle_at_rest_on_rigid_track():

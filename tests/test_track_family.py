@@ -93,7 +93,7 @@ def test_modal_layout_is_built_once_per_layout_and_reused():
     assert (info.misses, info.hits) == (1, 1)
     assert m1._lay is m2._lay  # the same read-only arrays
     # the physical values still enter: the rail modes are mass-normalised per track
-    ratio = np.asarray(m1.Phi_r) / np.asarray(m2.Phi_r)
+    ratio = np.asarray(m1.rail_modes) / np.asarray(m2.rail_modes)
     np.testing.assert_allclose(ratio[np.isfinite(ratio)], np.sqrt(60.64 / 55.0), rtol=1e-12)
     jt.Track(n_slabs=31).modal(MODES)  # another layout is another entry
     assert _crts1._layout.cache_info().misses == 2
