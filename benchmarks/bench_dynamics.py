@@ -28,6 +28,8 @@ import subprocess
 import sys
 import time
 
+from _baseline import run_at
+
 FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 # the last commit before the step was sped up (stored shape matrices, angle-addition
 # wheel sines, mirrored sine halves)
@@ -220,7 +222,7 @@ def main():
         per_step = r["fwd"] / r["steps"]
         print(f"[{label}]")
         if args.baseline:
-            b = _baseline(args.baseline, env)
+            b = run_at(args.baseline, __file__, ["--child", "--numpy-steps", "0"], env)
             if b is None:
                 print(f"  baseline {args.baseline}: not available (needs this git checkout)")
             else:
@@ -240,24 +242,6 @@ def main():
         if r["temp"] is not None:
             print(f"  XLA temp buffers        {r['temp'] / 2**20:8.1f} MiB")
         print(f"  peak RSS                {r['rss']:8.0f} MiB")
-
-
-def _baseline(rev, env):
-    """Time ``rev``'s package the same way, in its own process (None if not available)."""
-    import tempfile
-
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", root, "archive", rev, "jaxtrack"],
-                                 capture_output=True)
-        if archive.returncode != 0:
-            return None
-        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
-        out = subprocess.run([sys.executable, os.path.abspath(__file__), "--child",
-                              "--numpy-steps", "0"], cwd=tmp,
-                             env=dict(env, PYTHONPATH=tmp), capture_output=True, text=True,
-                             check=True).stdout.strip().splitlines()[-1]
-    return json.loads(out)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,13 @@
 """Inverse-solver cost: the multi-start batch against a loop of single evaluations, and
 whole fits in units of one forward run, measured in one run.
 
-    python benchmarks/bench_inverse.py [--resolution coarse|paper]
+    python benchmarks/bench_inverse.py [--resolution coarse|paper] [--baseline REV]
+
+Compile once: two fits in one process, of two records with the same layout (other
+settlement, noise draw and speed); the second reuses the first one's compiled
+programs. Timed for this tree and for the package at ``--baseline`` (default: the
+commit before fits took their records as arguments; exported with ``git archive``,
+run in its own process; ``''`` skips it).
 
 Twin experiments as in tests/test_inverse.py: a 70 m track (coarse) or the paper's
 track (paper), 5 % noise. Loss evaluations are counted inside the compiled code
@@ -9,18 +15,52 @@ track (paper), 5 % noise. Loss evaluations are counted inside the compiled code
 """
 
 import argparse
+import json
 import resource
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _baseline import run_at
 
 import jaxtrack as jt
 from jaxtrack import inverse
 from jaxtrack.inverse import Experiment, fit, synthesize
 from jaxtrack.profiles import CosineProfile, FreeProfile
 from jaxtrack.resolution import RESOLUTIONS
+
+# the last commit whose fits built closures over their records (recompiled per record)
+BASELINE = "b145380"
+
+
+def _setup(resolution):
+    dt, rail_wl, base_wl = RESOLUTIONS[resolution]
+    if resolution == "coarse":
+        track, x0, c = jt.Track(n_slabs=14), 25.0, 40.0
+    else:
+        track, x0, c = jt.Track(), 32.5, 70.0
+    modes = jt.ModeCounts.for_track(track, rail_wavelength=rail_wl, base_wavelength=base_wl)
+    return dict(track=track, modes=modes, dt=dt), x0, c
+
+
+def two_fits(resolution):
+    """Seconds of two correlated-noise fits (cosine, started 10-20 % off) of two records with
+    the same layout, in one process."""
+    jax.config.update("jax_enable_x64", True)
+    model, x0, c = _setup(resolution)
+    times = []
+    paper = resolution == "paper"
+    for seed, (a, s, speed) in enumerate(((0.010, 10.0, 300.0), (0.007, 8.0, 290.0))):
+        truth = jt.CosineSettlement(a, s, c)
+        rec = synthesize(truth, speed=speed / 3.6, key=jax.random.PRNGKey(seed), x0=x0,
+                         noise=0.05, duration=1.0 if paper else 0.5, **model)
+        exp = Experiment.from_record(rec, **model)
+        profile = CosineProfile(window=(c - 10.0, c + 10.0) if paper else (c - 8.0, c + 5.0))
+        t0 = time.perf_counter()
+        fit(exp, profile, start=[0.8 * a, 1.1 * s, c - 1.0], progress=None)
+        times.append(time.perf_counter() - t0)
+    return times
 
 
 def _timed(f, *a):
@@ -32,15 +72,29 @@ def _timed(f, *a):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--resolution", choices=tuple(RESOLUTIONS), default="coarse")
+    ap.add_argument("--baseline", default=BASELINE,
+                    help="git revision to compare with ('' skips it; default %(default)s)")
+    ap.add_argument("--two-fits", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.two_fits:
+        print(json.dumps(two_fits(args.resolution)))
+        return
     jax.config.update("jax_enable_x64", True)
-    dt, rail_wl, base_wl = RESOLUTIONS[args.resolution]
-    if args.resolution == "coarse":
-        track, x0, c = jt.Track(n_slabs=14), 25.0, 40.0
-    else:
-        track, x0, c = jt.Track(), 32.5, 70.0
-    modes = jt.ModeCounts.for_track(track, rail_wavelength=rail_wl, base_wavelength=base_wl)
-    model = dict(track=track, modes=modes, dt=dt)
+
+    # compile once: two records of one layout, this tree against the baseline
+    for label, times in (("this tree", two_fits(args.resolution)),
+                         (f"baseline {args.baseline}",
+                          run_at(args.baseline, __file__, ["--two-fits", "--resolution",
+                                                           args.resolution])
+                          if args.baseline else None)):
+        if times is None:
+            print(f"{label}: not available (needs this git checkout)")
+            continue
+        print(f"{label}: two fits of two records, one layout: first {times[0]:.1f} s (compiles), "
+              f"second {times[1]:.1f} s ({times[1] / times[0]:.2f} of the first)")
+    jax.clear_caches()
+    model, x0, c = _setup(args.resolution)
+    modes = model["modes"]
     speed = 300.0 / 3.6
     truth = jt.CosineSettlement(0.010, 10.0, c)
     rec = synthesize(truth, speed=speed, key=jax.random.PRNGKey(0), x0=x0, noise=0.05, **model)
@@ -73,18 +127,16 @@ def main():
 
     # whole fits, with loss evaluations counted as they run
     count = [0]
-    original = inverse._loss_fn
+    original = inverse._loss
 
-    def counting(exp_, profile_):
-        f = original(exp_, profile_)
+    def counting(p, passes, profile_):
+        jax.debug.callback(lambda: count.__setitem__(0, count[0] + 1))
+        return original(p, passes, profile_)
 
-        def g(p):
-            jax.debug.callback(lambda: count.__setitem__(0, count[0] + 1))
-            return f(p)
-
-        return g
-
-    inverse._loss_fn = counting
+    # the fit's compiled pieces look _loss up when they are traced: clear what this
+    # process compiled before, so every piece is traced again with the counting loss
+    jax.clear_caches()
+    inverse._loss = counting
     try:
         for name, kw in (("cosine, start 30 % off", dict(start=[0.007, 13.0, c + 3.0])),
                          ("cosine, multi-start", {})):
@@ -116,7 +168,7 @@ def main():
               f"{r.converged}; RMS error {100 * rms / 0.008:.1f} % of the peak, deepest node "
               f"{1e3 * r.params.max():.2f} mm (truth 8)")
     finally:
-        inverse._loss_fn = original
+        inverse._loss = original
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 

@@ -23,6 +23,7 @@ irregularity.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 
@@ -31,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ._pytree import check_range
+from ._pytree import check_range, pytree_dataclass, static
 from .contact import ExactContact, SmoothContact
 from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, _travel, plan_run, simulate
 from .modal import ModeCounts
@@ -181,12 +182,22 @@ class Experiment:
                              f"wheelset crosses only [{lo:.4g}, {hi:.4g}] m during it")
 
     def _model(self, settlement):
-        r = simulate(Scenario(self.track, self.vehicle, settlement, speed=self.speed,
-                              contact=self.contact, irregularity=self.irregularity, x0=self.x0,
-                              acceleration=self.acceleration, jerk=self.jerk),
-                     modes=self.modes, dt=self.dt, duration=self.duration)
-        acc = r.carbody_acc + self.sensor_offset * r.carbody_pitch_acc
-        return jnp.interp(jnp.asarray(self.record.elapsed), r.t, acc)
+        return _model_acc(self._data(), settlement)
+
+    def _data(self) -> _Pass:
+        """This experiment as the compiled fit sees it (see ``_Pass``)."""
+        f = functools.partial(jnp.asarray, dtype=float)
+        measured = f(self.measured)
+        # the power's own check (nothing to fit) is fit's, not the forward model's
+        return _Pass(self.track, self.vehicle, self.contact, self.irregularity, f(self.speed),
+                     f(self.x0), f(self.acceleration), f(self.jerk), f(self.sensor_offset),
+                     f(self.record.elapsed), measured, jnp.mean(measured**2),
+                     modes=self.modes, dt=self.dt, duration=self.duration, band=self.band,
+                     rate=self._rate)
+
+    @property
+    def _rate(self) -> float:
+        return (self.record.n - 1) / float(self.record.elapsed[-1])
 
     @property
     def residual_dof(self) -> int:
@@ -210,10 +221,7 @@ class Experiment:
         return int(np.sum(weight[keep]))
 
     def _filter(self, y):
-        if self.band is None:
-            return y
-        rate = (self.record.n - 1) / float(self.record.elapsed[-1])
-        return _bandpass(y, rate, self.band)
+        return y if self.band is None else _bandpass(y, self._rate, self.band)
 
     def predict(self, settlement):
         """Model car-body acceleration (m/s^2) at the record's times, band-passed if asked."""
@@ -234,6 +242,81 @@ class Experiment:
             raise ValueError(f"{self.record.source}: the measured acceleration is identically "
                              "zero (in the band); there is nothing to fit")
         return power
+
+
+@pytree_dataclass
+class _Pass:
+    """One record as the compiled fit sees it: its data are pytree leaves and its
+    layout (modes, time step, run length, band) static fields. Every jitted piece of
+    ``fit`` takes passes as arguments, so a fit compiles once per layout and every
+    later record, window or bootstrap sample with that layout reuses the programs.
+    """
+
+    track: Track
+    vehicle: Vehicle
+    contact: object
+    irregularity: object
+    speed: jnp.ndarray  # m/s, leading wheelset at the first sample
+    x0: jnp.ndarray  # m
+    acceleration: jnp.ndarray  # m/s^2
+    jerk: jnp.ndarray  # m/s^3
+    sensor_offset: jnp.ndarray  # m
+    elapsed: jnp.ndarray  # (n,) s from the first sample
+    measured: jnp.ndarray  # (n,) m/s^2, band-passed if asked
+    power: jnp.ndarray  # mean(measured^2), the loss's normaliser
+    modes: ModeCounts = static(None)
+    dt: float = static(DEFAULT_DT)
+    duration: float = static(1.0)  # s the model runs
+    band: tuple | None = static(None)
+    rate: float = static(1.0)  # Hz, for the band-pass
+
+
+def _model_acc(d: _Pass, settlement):
+    """(n,) model car-body acceleration at the sensor, at the record's times."""
+    r = simulate(Scenario(d.track, d.vehicle, settlement, speed=d.speed, contact=d.contact,
+                          irregularity=d.irregularity, x0=d.x0, acceleration=d.acceleration,
+                          jerk=d.jerk),
+                 modes=d.modes, dt=d.dt, duration=d.duration)
+    return jnp.interp(d.elapsed, r.t, r.carbody_acc + d.sensor_offset * r.carbody_pitch_acc)
+
+
+def _predict(d: _Pass, settlement):
+    y = _model_acc(d, settlement)
+    return y if d.band is None else _bandpass(y, d.rate, d.band)
+
+
+def _loss(p, passes, profile):
+    """mean over passes of mean(r^2) / mean(a_meas^2), plus the penalty."""
+    s = profile.settlement(p)
+    data = sum(jnp.mean((_predict(d, s) - d.measured) ** 2) / d.power for d in passes)
+    return data / len(passes) + profile.penalty(p)
+
+
+@functools.partial(jax.jit, static_argnames=("profile",))
+def _grid_losses(P, passes, profile):
+    """(n,) losses of the multi-start points ``P`` (n, n_params), one vmap batch."""
+    return jax.vmap(lambda p: _loss(p, passes, profile.value))(P)
+
+
+class _Static:
+    """A profile as a static jit argument: by value if it hashes (the frozen dataclasses
+    do), else by identity (a user's unhashable profile then compiles once per object)."""
+
+    def __init__(self, value):
+        self.value = value
+        try:
+            self._key = hash(value)
+            self._by_value = True
+        except TypeError:
+            self._key, self._by_value = id(value), False
+
+    def __hash__(self):
+        return self._key
+
+    def __eq__(self, other):
+        if not isinstance(other, _Static) or self._by_value != other._by_value:
+            return False
+        return self.value == other.value if self._by_value else self.value is other.value
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,17 +357,9 @@ def _passes(exp) -> tuple:
 
 
 def _loss_fn(passes, profile):
-    """mean over passes of mean(r^2) / mean(a_meas^2), plus the penalty."""
-    powers = [e.reference_power for e in passes]
-    measured = [e.measured for e in passes]
-
-    def loss_p(p):
-        s = profile.settlement(p)
-        data = sum(jnp.mean((e.predict(s) - m) ** 2) / P
-                   for e, m, P in zip(passes, measured, powers))
-        return data / len(passes) + profile.penalty(p)
-
-    return loss_p
+    """``loss(p)``: ``_loss`` over the passes (for callers outside ``fit``)."""
+    data = tuple(e._data() for e in _passes(passes))
+    return lambda p: _loss(p, data, profile)
 
 
 def _stack(arrays):
@@ -395,27 +470,33 @@ def _prior_weight(passes, variances):
 
 
 def _gls_solver(passes, profile, lm_steps):
-    """Jitted LM on the passes' whitened residuals; the noise models' arrays are arguments,
-    so re-estimated levels reuse the compiled program.
+    """LM on the passes' whitened residuals, compiled once per layout: the records, the
+    noise models' arrays and the prior weight are arguments, so re-estimated levels,
+    other records and other windows reuse the program.
 
     ``solve(theta, measured, Ut, inv_sd, kappa)``: one array per pass in each of the
     three tuples (``Ut`` the transposed eigenvectors of a pass's R, ``inv_sd`` the
     inverse standard deviations along them).
     """
-    passes = _passes(passes)
+    data = tuple(e._data() for e in _passes(passes))
+    key = _Static(profile)
+    return lambda theta, measured, Ut, inv_sd, kappa: _gls_solve(
+        theta, data, measured, Ut, inv_sd, kappa, profile=key, lm_steps=lm_steps)
 
-    def solve(theta, measured, Ut, inv_sd, kappa):
-        def residual(th):
-            s = profile.settlement(profile.to_physical(th))
-            return jnp.concatenate([w * (U @ (e.predict(s) - m)) for e, m, U, w in
-                                    zip(passes, measured, Ut, inv_sd)])
 
-        def penalty(th):
-            return profile.penalty(profile.to_physical(th))
+@functools.partial(jax.jit, static_argnames=("profile", "lm_steps"))
+def _gls_solve(theta, passes, measured, Ut, inv_sd, kappa, *, profile, lm_steps):
+    profile = profile.value
 
-        return levenberg_marquardt(residual, theta, lm_steps, penalty=penalty, weight=kappa)
+    def residual(th):
+        s = profile.settlement(profile.to_physical(th))
+        return jnp.concatenate([w * (U @ (_predict(d, s) - m)) for d, m, U, w in
+                                zip(passes, measured, Ut, inv_sd)])
 
-    return jax.jit(solve)
+    def penalty(th):
+        return profile.penalty(profile.to_physical(th))
+
+    return levenberg_marquardt(residual, theta, lm_steps, penalty=penalty, weight=kappa)
 
 
 def levenberg_marquardt(residual, theta0, steps, *, penalty=None, weight=1.0, damping=1e-3):
@@ -468,12 +549,14 @@ def _fit_white(passes, profile, *, start, grid, adam_steps, adam_lr, max_iter, g
             raise ValueError(f"pass {k + 1}: {err}" if len(passes) > 1 else str(err)) from None
     check_range("max_iter", max_iter, 1)
     check_range("adam_steps", adam_steps, 0)
-    loss_p = _loss_fn(passes, profile)
+    for e in passes:
+        e.reference_power  # noqa: B018 (raises if there is nothing to fit)
+    data, key = tuple(e._data() for e in passes), _Static(profile)
 
     if start is None:
         P = np.asarray(profile.grid() if grid is None else grid, float)
         say(f"multi-start: {P.shape[0]} starts in one vmap batch")
-        grid_loss = np.asarray(jax.jit(jax.vmap(loss_p))(jnp.asarray(P)))
+        grid_loss = np.asarray(_grid_losses(jnp.asarray(P), data, profile=key))
         if not np.any(np.isfinite(grid_loss)):
             raise FloatingPointError("every multi-start loss is non-finite")
         best = int(np.nanargmin(grid_loss))
@@ -487,19 +570,17 @@ def _fit_white(passes, profile, *, start, grid, adam_steps, adam_lr, max_iter, g
         P, grid_loss = p0[None, :], np.full(1, np.nan)
     theta0 = profile.to_unconstrained(p0)
 
-    def loss_theta(theta):
-        return loss_p(profile.to_physical(theta))
-
     history, it = [], 0
-    init, step = _stepper(loss_theta, adam_lr)
-    theta = theta0
+    theta = jnp.asarray(theta0)
     # strong types throughout: optax's initial state holds weakly typed scalars,
     # and a state whose types change between calls would recompile the step
-    state = jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), init(theta))
+    state = jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)),
+                         (optax.adam(adam_lr).init(theta), optax.lbfgs().init(theta)))
     converged, reason, still, last = False, f"max_iter ({max_iter}) reached", 0, None
     for k in range(adam_steps + max_iter):
         in_adam = k < adam_steps
-        new_theta, new_state, value, g = step(theta, state, in_adam)
+        new_theta, new_state, value, g = _step(theta, state, in_adam, data, profile=key,
+                                               adam_lr=float(adam_lr))
         value = float(value)
         if not math.isfinite(value):
             raise FloatingPointError(f"the loss became non-finite at iteration {it + 1}")
@@ -543,37 +624,35 @@ def _log(history, say, it, phase, value, gmax, profile, theta):
         f"{profile.describe(profile.to_physical(theta))}")
 
 
-def _stepper(loss_theta, adam_lr):
-    """One jitted step for both phases: Adam (warm-up) or L-BFGS with a zoom line search.
+@functools.partial(jax.jit, static_argnames=("profile", "adam_lr"))
+def _step(theta, state, in_adam, passes, *, profile, adam_lr):
+    """One step of either phase: Adam (warm-up) or L-BFGS with a zoom line search.
 
     Both share the value and gradient at the current point, which L-BFGS keeps
     in its state from the line search, so each iteration costs one gradient
-    plus whatever extra points the line search tries.
+    plus whatever extra points the line search tries. Compiled once per layout
+    and profile (the passes are arguments).
     """
+    profile = profile.value
+
+    def loss_theta(th):
+        return _loss(profile.to_physical(th), passes, profile)
+
     adam, lbfgs = optax.adam(adam_lr), optax.lbfgs()
-    value_and_grad = optax.value_and_grad_from_state(loss_theta)
+    adam_state, lbfgs_state = state
+    value, g = optax.value_and_grad_from_state(loss_theta)(theta, state=lbfgs_state)
 
-    def init(theta):
-        return adam.init(theta), lbfgs.init(theta)
+    def by_adam():
+        updates, new = adam.update(g, adam_state, theta)
+        return updates, (new, lbfgs_state)
 
-    @jax.jit
-    def step(theta, state, in_adam):
-        adam_state, lbfgs_state = state
-        value, g = value_and_grad(theta, state=lbfgs_state)
+    def by_lbfgs():
+        updates, new = lbfgs.update(g, lbfgs_state, theta, value=value, grad=g,
+                                    value_fn=loss_theta)
+        return updates, (adam_state, new)
 
-        def by_adam():
-            updates, new = adam.update(g, adam_state, theta)
-            return updates, (new, lbfgs_state)
-
-        def by_lbfgs():
-            updates, new = lbfgs.update(g, lbfgs_state, theta, value=value, grad=g,
-                                        value_fn=loss_theta)
-            return updates, (adam_state, new)
-
-        updates, state = jax.lax.cond(in_adam, by_adam, by_lbfgs)
-        return optax.apply_updates(theta, updates), state, value, g
-
-    return init, step
+    updates, state = jax.lax.cond(in_adam, by_adam, by_lbfgs)
+    return optax.apply_updates(theta, updates), state, value, g
 
 
 def gauss_newton_covariance(exp, profile, p, *, noise=None, return_residual=False):

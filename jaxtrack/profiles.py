@@ -120,6 +120,10 @@ class CosineProfile(AbstractProfile):
         lo, hi = _check_window(self.window)
         check_range("count", self.count, 1)
         wl, wh = (float(v) for v in self.wavelength_range)
+        # plain tuples of floats: a profile is a static argument of the compiled fit,
+        # hashed and compared by value
+        object.__setattr__(self, "window", (lo, hi))
+        object.__setattr__(self, "wavelength_range", (wl, wh))
         check_range("wavelength_range[0]", wl, 0.0, lo_open=True, unit="m")
         check_range("wavelength_range[1]", wh, wl, lo_open=True, unit="m")
         if wl >= hi - lo:
@@ -230,6 +234,7 @@ class FreeProfile(AbstractProfile):
 
     def __post_init__(self):
         lo, hi = _check_window(self.window)
+        object.__setattr__(self, "window", (lo, hi))  # hashable (see CosineProfile)
         check_range("spacing", self.spacing, 0.0, 0.5 * (hi - lo), lo_open=True, unit="m")
         check_range("smoothness", self.smoothness, 0.0, unit="m")
         check_range("value_scale", self.value_scale, 0.0, lo_open=True, unit="m")

@@ -460,6 +460,31 @@ def test_passes_add_their_information():
     assert float(loss(q)) == pytest.approx(0.5 * (float(la(q)) + float(lb(q))), rel=1e-12)
 
 
+def test_a_second_record_with_the_same_layout_reuses_the_compiled_fit():
+    """Records are arguments of the fit's compiled pieces, not constants in them: a second
+    record of the same layout (another settlement, another noise draw, another speed)
+    compiles nothing new, and its fit is its own."""
+    pieces = (inverse._grid_losses, inverse._step, inverse._gls_solve)
+    small = dict(adam_steps=2, max_iter=3, gls_rounds=1, lm_steps=2, progress=None)
+
+    def run(truth, seed, speed):
+        rec = synthesize(truth, speed=speed, key=jax.random.PRNGKey(seed), x0=X0, noise=0.05,
+                         duration=0.5, **MODEL)
+        exp = _experiment(rec)
+        return fit(exp, CosineProfile(window=(30.0, 44.0)), **small)
+
+    first = run(jt.CosineSettlement(0.010, 10.0, 38.0), 1, SPEED)
+    sizes = [f._cache_size() for f in pieces]
+    assert all(n >= 1 for n in sizes)
+    second = run(jt.CosineSettlement(0.006, 8.0, 36.0), 2, 0.95 * SPEED)
+    assert [f._cache_size() for f in pieces] == sizes
+    assert np.abs(second.params - first.params).max() > 1e-4
+    # and the reused program gives what a fresh trace gives
+    jax.clear_caches()
+    again = run(jt.CosineSettlement(0.006, 8.0, 36.0), 2, 0.95 * SPEED)
+    np.testing.assert_allclose(again.params, second.params, rtol=1e-9)
+
+
 @pytest.mark.slow
 def test_cli_fits_two_passes_with_one_settlement(tmp_path, capsys):
     from jaxtrack.cli import main
