@@ -74,6 +74,47 @@ def test_sharded_over_four_host_devices_equals_one(small):
         np.testing.assert_allclose(np.asarray(sharded[name]), small.metrics[name], rtol=1e-7)
 
 
+_TWO_PROCESS_WORKER = """
+import json, sys
+import jax
+import jaxtrack  # its XLA flag must go in before the backend starts
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_cpu_collectives_implementation", "gloo")
+jax.distributed.initialize(coordinator_address=sys.argv[2], num_processes=2,
+                           process_id=int(sys.argv[1]))
+assert (jax.process_count(), jax.device_count(), jax.local_device_count()) == (2, 2, 1)
+from jaxtrack.sweep import sweep
+r = sweep({amps}, {waves}, {speeds}, progress=None, x0=60.0, duration=0.06)
+print(json.dumps({{k: v.tolist() for k, v in r.metrics.items()}}))
+"""
+
+
+def test_two_processes_sweep_as_one(small):
+    """Two JAX processes on this machine (jax.distributed with a local coordinator, CPU, one
+    device each, gloo collectives): the sharded sweep's rows, gathered in each process,
+    are the single-process rows."""
+    import socket
+
+    with socket.socket() as sock:  # a free port for the coordinator
+        sock.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{sock.getsockname()[1]}"
+    script = _TWO_PROCESS_WORKER.format(amps=AMPS, waves=WAVES, speeds=SPEEDS)
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(i), address], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for i in range(2)]
+    try:
+        outs = [p.communicate(timeout=600) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    for p, (out, err) in zip(procs, outs):
+        assert p.returncode == 0, err[-2000:]
+        rows = json.loads(out.strip().splitlines()[-1])
+        for name in SWEEP_METRICS:
+            np.testing.assert_allclose(np.asarray(rows[name]), small.metrics[name], rtol=1e-7)
+
+
 def test_limits_interpolate_on_the_grid():
     """Metrics linear in amplitude cross their limits at known amplitudes."""
     a = np.array([0.005, 0.010, 0.015, 0.020])
