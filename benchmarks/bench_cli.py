@@ -1,6 +1,12 @@
 """A CLI call as a whole process: without the compilation cache, cold, then warm.
 
-    python benchmarks/bench_cli.py [--command run] [--repeat 2]
+    python benchmarks/bench_cli.py [--command run] [--repeat 2] [--baseline REV]
+
+``--command fit`` first writes the default synthetic record (``jaxtrack synth
+--noise 0.05``: the paper's 10 mm / 10 m settlement at 70 m, 300 km/h, paper
+resolution) and fits it. ``--baseline REV`` also times the cold and warm calls
+with the package as it was at commit ``REV`` (exported with ``git archive`` and
+put first on ``PYTHONPATH``), in the same run.
 
 Each call is a fresh ``python -m jaxtrack.cli ...`` process (start-up, imports,
 compilation, the runs, figures), timed from outside. Three settings:
@@ -26,28 +32,53 @@ import tempfile
 import time
 
 
-def call(argv, cache, out):
+def call(argv, cache, out, package=None):
     env = {**os.environ, "JAXTRACK_CACHE_DIR": cache}
+    if package is not None:
+        env["PYTHONPATH"] = package
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "jaxtrack.cli", *argv, "--out", out], env=env,
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return time.perf_counter() - t0
 
 
+def export(rev, into):
+    """The package at commit ``rev`` under ``into`` (for PYTHONPATH)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    archive = subprocess.run(["git", "-C", root, "archive", rev, "jaxtrack"],
+                             capture_output=True, check=True)
+    os.makedirs(into)
+    subprocess.run(["tar", "-x", "-C", into], input=archive.stdout, check=True)
+    return into
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--command", default="run", help="CLI command and its arguments, as one string")
     ap.add_argument("--repeat", type=int, default=2, help="warm and off calls each (default 2)")
+    ap.add_argument("--baseline", default=None, help="also time the package at this commit")
     args = ap.parse_args()
     argv = args.command.split()
     work = tempfile.mkdtemp(prefix="bench-cli-")
     cache = os.path.join(work, "cache")
     try:
+        if argv == ["fit"]:
+            record = os.path.join(work, "measured.csv")
+            subprocess.run([sys.executable, "-m", "jaxtrack.cli", "synth", "--noise", "0.05",
+                            "--out", record], check=True, stdout=subprocess.DEVNULL,
+                           env={**os.environ, "JAXTRACK_CACHE_DIR": "off"})
+            argv.append(record)
         off = [call(argv, "off", os.path.join(work, f"off{k}")) for k in range(args.repeat)]
         cold = call(argv, cache, os.path.join(work, "cold"))
         size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(cache) for f in fs)
         n = sum(len(fs) for _, _, fs in os.walk(cache))
         warm = [call(argv, cache, os.path.join(work, f"warm{k}")) for k in range(args.repeat)]
+        if args.baseline is not None:
+            package = export(args.baseline, os.path.join(work, "baseline"))
+            base_cache = os.path.join(work, "base-cache")
+            base_cold = call(argv, base_cache, os.path.join(work, "bcold"), package)
+            base_warm = [call(argv, base_cache, os.path.join(work, f"bwarm{k}"), package)
+                         for k in range(args.repeat)]
     finally:
         shutil.rmtree(work, ignore_errors=True)
     best_off, best_warm = min(off), min(warm)
@@ -57,6 +88,10 @@ def main():
     print(f"  warm cache {best_warm:6.1f} s   (all calls: {', '.join(f'{v:.1f}' for v in warm)})")
     print(f"  warm / off = {best_warm / best_off:.2f}; peak RSS of a call "
           f"{resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024:.0f} MiB")
+    if args.baseline is not None:
+        print(f"baseline {args.baseline}: cold {base_cold:.1f} s, warm {min(base_warm):.1f} s "
+              f"(all: {', '.join(f'{v:.1f}' for v in base_warm)}); this tree / baseline: "
+              f"cold {cold / base_cold:.2f}, warm {best_warm / min(base_warm):.2f}")
 
 
 if __name__ == "__main__":

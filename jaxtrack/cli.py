@@ -530,8 +530,8 @@ def _cmd_fit(args) -> int:
         if start.size % scale.size == 0:
             start = start * np.tile(scale, start.size // scale.size)
     exp = passes[0] if len(passes) == 1 else passes
-    result = fit(exp, profile, noise=args.noise, start=start, max_iter=args.max_iter,
-                 adam_steps=args.adam_steps)
+    result = fit(exp, profile, noise=args.noise, start=start, method=args.method,
+                 max_iter=args.max_iter, adam_steps=args.adam_steps)
 
     summary = write_fit(args.out, result, exp, resolution=args.resolution, vehicle=args.vehicle)
     for key in ("amplitude_mm", "wavelength_m", "centre_m"):
@@ -648,9 +648,14 @@ def main(argv=None) -> int:
     p.add_argument("--start", default=None,
                    help="start here instead of the multi-start grid: A_mm,S_m,C_m per cosine "
                         "(cosine profiles) or one value per node in mm (free)")
+    p.add_argument("--method", choices=("lm", "lbfgs"), default="lm",
+                   help="least-squares optimiser: lm (default; Levenberg-Marquardt, a few "
+                        "steps for a few parameters) or lbfgs (Adam warm-up, then optax's "
+                        "L-BFGS; one reverse-mode gradient per step, for many parameters)")
     p.add_argument("--max-iter", type=int, default=DEFAULT_MAX_ITER,
-                   help="L-BFGS iterations at most")
-    p.add_argument("--adam-steps", type=int, default=DEFAULT_ADAM_STEPS, help="Adam warm-up steps")
+                   help="LM steps or L-BFGS iterations at most")
+    p.add_argument("--adam-steps", type=int, default=DEFAULT_ADAM_STEPS,
+                   help="Adam warm-up steps (--method lbfgs)")
     _add_vehicle_arg(p)
     _add_model_args(p)
     p.add_argument("--out", required=True, help="output directory")

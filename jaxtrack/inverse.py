@@ -5,8 +5,10 @@ car-body acceleration at the measured times out (optionally band-passed). The
 loss is ``mean(r^2) / mean(a_meas^2) + penalty``, r the residual: dimensionless,
 1 for a model that predicts nothing. ``fit`` minimises it over a profile's
 unconstrained parameters (``jaxtrack.profiles``): a coarse grid of starts in one
-``vmap`` batch, the best start warmed up by Adam, then L-BFGS with a zoom line
-search (optax) to gradient or loss tolerance.
+``vmap`` batch (at the coarse resolution preset), then from the best start
+Levenberg-Marquardt on the residual (forward-mode Jacobians, one compiled
+program per layout) until the Gauss-Newton model predicts no further decrease;
+or, with ``method="lbfgs"``, Adam then L-BFGS with a zoom line search (optax).
 
 Noise: by default (``noise="correlated"``) the residual is modelled as the
 car-body response to random track irregularity plus white sensor noise
@@ -35,6 +37,7 @@ import optax
 from ._pytree import check_range, pytree_dataclass, static
 from .contact import ExactContact, SmoothContact
 from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, _travel, plan_run, simulate
+from .fixed_point import RESULTS
 from .modal import ModeCounts
 from .record import Record, speed_range
 from .scenario import Scenario
@@ -46,9 +49,15 @@ __all__ = ["Experiment", "FitResult", "fit", "synthesize", "DEFAULT_RATE", "NOIS
            "levenberg_marquardt"]
 
 DEFAULT_RATE = 500.0  # Hz, a common sampling rate of car-body accelerometers
-DEFAULT_MAX_ITER = 100  # L-BFGS iterations at most
+DEFAULT_MAX_ITER = 100  # LM steps (or L-BFGS iterations) at most
 DEFAULT_ADAM_STEPS = 15  # Adam warm-up steps before L-BFGS
 NOISE_MODELS = ("correlated", "white")
+# Marquardt damping (relative to the diagonal of J^T J) of the first least-squares step.
+# A multi-start point is a poor approximation; from the paper's example's best start the
+# undamped Gauss-Newton step overshoots (amplitude 12 -> 5 mm, loss 0.09 -> 0.28), and
+# 1e-3, x4 per rejection, took four Jacobians to reach a damping that lowers the loss
+# (0.06). The GLS rounds start at the least-squares optimum, with 1e-3.
+START_DAMPING = 0.1
 DEFAULT_GLS_ROUNDS = 2  # noise-level estimates, each followed by a GLS refinement
 DEFAULT_LM_STEPS = 8  # Levenberg-Marquardt steps per refinement (Gauss-Newton converges in 3-5)
 
@@ -181,6 +190,17 @@ class Experiment:
             raise ValueError(f"the record does not cover the section [{w0:g}, {w1:g}] m: every "
                              f"wheelset crosses only [{lo:.4g}, {hi:.4g}] m during it")
 
+    def check_time_step(self, settlement):
+        """Refuse ``dt`` past the integrator's stability limit for this record's model with
+        ``settlement`` (``dynamics.check_time_step``); the fit's compiled pieces cannot."""
+        from .dynamics import check_time_step
+
+        f = functools.partial(jnp.asarray, dtype=float)
+        check_time_step(Scenario(self.track, self.vehicle, settlement, speed=f(self.speed),
+                                 contact=self.contact, irregularity=self.irregularity,
+                                 x0=f(self.x0), acceleration=f(self.acceleration),
+                                 jerk=f(self.jerk)), modes=self.modes, dt=self.dt)
+
     def _model(self, settlement):
         return _model_acc(self._data(), settlement)
 
@@ -273,11 +293,17 @@ class _Pass:
 
 def _model_acc(d: _Pass, settlement):
     """(n,) model car-body acceleration at the sensor, at the record's times."""
+    # throw=False: every parameter here was checked when its object was built, and the
+    # run-time checks that throw would add are host callbacks, which keep the fit's
+    # programs out of the persistent compilation cache (5 s of compilation each, every
+    # process). A traced value out of range still cannot pass silently: it gives NaN,
+    # which fit refuses.
     r = simulate(Scenario(d.track, d.vehicle, settlement, speed=d.speed, contact=d.contact,
                           irregularity=d.irregularity, x0=d.x0, acceleration=d.acceleration,
                           jerk=d.jerk),
-                 modes=d.modes, dt=d.dt, duration=d.duration)
-    return jnp.interp(d.elapsed, r.t, r.carbody_acc + d.sensor_offset * r.carbody_pitch_acc)
+                 modes=d.modes, dt=d.dt, duration=d.duration, throw=False)
+    acc = jnp.interp(d.elapsed, r.t, r.carbody_acc + d.sensor_offset * r.carbody_pitch_acc)
+    return jnp.where(r.result == RESULTS.invalid_input, jnp.nan, acc)
 
 
 def _predict(d: _Pass, settlement):
@@ -294,8 +320,33 @@ def _loss(p, passes, profile):
 
 @functools.partial(jax.jit, static_argnames=("profile",))
 def _grid_losses(P, passes, profile):
-    """(n,) losses of the multi-start points ``P`` (n, n_params), one vmap batch."""
-    return jax.vmap(lambda p: _loss(p, passes, profile.value))(P)
+    """Losses (n,) of the multi-start points ``P`` (n, n_params), one vmap batch, each at
+    its best settlement scale, and those scales (n,).
+
+    The response is close to linear in the settlement's size, so each start is
+    also judged at the scale c that minimises the loss of c x its prediction
+    (closed form: the loss is quadratic in c when the penalty is), within
+    ``_SCALES``. A start thus stands for every amplitude of its shape, and one
+    amplitude per shape ranks the shapes as well as several. Profiles without
+    ``scaled`` are judged as given (c = 1).
+    """
+    profile = profile.value
+    can_scale = hasattr(profile, "scaled")
+
+    def one(p):
+        s = profile.settlement(p)
+        w = [1.0 / (len(passes) * d.measured.size * d.power) for d in passes]
+        m = [_predict(d, s) for d in passes]
+        a = sum(wi * mi @ d.measured for wi, mi, d in zip(w, m, passes))
+        b = sum(wi * mi @ mi for wi, mi in zip(w, m)) + profile.penalty(p)
+        yy = sum(wi * d.measured @ d.measured for wi, d in zip(w, passes))
+        c = jnp.clip(a / b, *_SCALES) if can_scale else jnp.ones_like(a)
+        return yy - 2.0 * c * a + c**2 * b, c
+
+    return jax.vmap(one)(P)
+
+
+_SCALES = (0.1, 10.0)  # the multi-start's settlement scales: a tenth to ten times the grid's
 
 
 class _Static:
@@ -330,7 +381,7 @@ class FitResult:
     loss: float  # data term + penalty, at the optimum
     data_loss: float  # mean(r^2) / mean(a_meas^2)
     residual_rms: float  # m/s^2
-    iterations: int  # Adam + L-BFGS steps
+    iterations: int  # optimiser steps (LM, or Adam + L-BFGS; plus the GLS's LM steps)
     converged: bool
     reason: str
     start: np.ndarray  # the chosen start (physical)
@@ -342,6 +393,7 @@ class FitResult:
     seconds: float
     noise: object = None  # the NoiseModel with its estimated levels (None: white)
     white: object = None  # the least-squares stage's FitResult (correlated noise only)
+    method: str = "lm"  # the least-squares stage's optimiser
 
     @property
     def settlement(self):
@@ -367,9 +419,10 @@ def _stack(arrays):
     return arrays[0] if len(arrays) == 1 else tuple(arrays)
 
 
-def fit(exp, profile, *, noise="correlated", start=None, grid=None,
-        adam_steps=DEFAULT_ADAM_STEPS, adam_lr=0.05, max_iter=DEFAULT_MAX_ITER, gtol=1e-6,
-        ftol=1e-5, patience=3, gls_rounds=DEFAULT_GLS_ROUNDS, lm_steps=DEFAULT_LM_STEPS,
+def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
+        screen="coarse", adam_steps=DEFAULT_ADAM_STEPS, adam_lr=0.05,
+        max_iter=DEFAULT_MAX_ITER, gtol=1e-6, ftol=1e-5, patience=3,
+        gls_rounds=DEFAULT_GLS_ROUNDS, lm_steps=DEFAULT_LM_STEPS,
         progress=print) -> FitResult:
     """Fit ``profile``'s parameters to ``exp``'s record; see the module docstring.
 
@@ -379,18 +432,28 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None,
     ``"correlated"`` (default), ``"white"``, or a ``noise.NoiseModel`` (one per
     pass, as a sequence, for several; their levels are re-estimated).
     Least-squares stage: ``start`` (physical p) skips the multi-start grid;
-    ``grid`` replaces the profile's default one. It stops when the gradient's
-    largest component (with respect to the unconstrained parameters) is below
-    ``gtol``, or the loss has changed by less than ``ftol`` (relative)
-    ``patience`` iterations running; ``converged`` is False when ``max_iter``
-    L-BFGS iterations pass first. The default ftol is a change of 1e-5 n in
-    chi^2 = n loss / (residual variance / P): under 0.1 for records of up to
-    10 000 samples, far inside the noise. Correlated noise then runs
-    ``gls_rounds`` rounds of (estimate each pass's noise levels, ``lm_steps``
-    Levenberg-Marquardt steps on all passes' whitened residuals); ``converged``
-    also needs the last round's objective to have changed by less than ``ftol``
-    (relative). With several passes, ``predicted`` and ``measured`` are tuples
-    (one array per pass) and ``noise`` a tuple of models.
+    ``grid`` replaces the profile's default one. ``screen``: the resolution
+    preset (``jaxtrack.resolution``) the grid is evaluated at, when it is
+    coarser than the passes' own (a start only has to land in the right basin:
+    "coarse" is 2.5x cheaper and within ~2 % of "paper"); None evaluates it at
+    the passes' resolution. ``method``: ``"lm"`` (default) Levenberg-Marquardt
+    on the residual, which converges in a few steps on a least-squares problem
+    of a few parameters; ``"lbfgs"`` ``adam_steps`` Adam steps then L-BFGS with
+    a zoom line search (optax), which needs one reverse-mode gradient rather
+    than one forward-mode column per parameter and suits many parameters. It
+    stops when the gradient's largest component (with respect to the
+    unconstrained parameters) is below ``gtol``, or (LM) the Gauss-Newton
+    model predicts a decrease below ``ftol`` relative, or (L-BFGS) the loss has
+    changed by less than ``ftol`` (relative) ``patience`` iterations running;
+    ``converged`` is False when ``max_iter`` iterations pass first. The default
+    ftol is a change of 1e-5 n in chi^2 = n loss / (residual variance / P):
+    under 0.1 for records of up to 10 000 samples, far inside the noise.
+    Correlated noise then runs ``gls_rounds`` rounds of (estimate each pass's
+    noise levels, at most ``lm_steps`` Levenberg-Marquardt steps on all passes'
+    whitened residuals, stopped as above); ``converged`` also needs the last
+    round to have converged. With several passes, ``predicted`` and
+    ``measured`` are tuples (one array per pass) and ``noise`` a tuple of
+    models.
     """
     from .noise import NoiseModel, noise_model_for
 
@@ -410,9 +473,12 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None,
                          "combine with a band-pass (band): use noise='white' with a band")
     t_start = time.perf_counter()
     say = progress if progress is not None else (lambda *a, **k: None)
-    white = _fit_white(passes, profile, start=start, grid=grid, adam_steps=adam_steps,
-                       adam_lr=adam_lr, max_iter=max_iter, gtol=gtol, ftol=ftol,
-                       patience=patience, progress=progress)
+    if method not in ("lm", "lbfgs"):
+        raise ValueError(f"method must be 'lm' or 'lbfgs'; got {method!r}")
+    white, at_theta = _fit_white(passes, profile, start=start, grid=grid, method=method,
+                                 screen=screen, adam_steps=adam_steps, adam_lr=adam_lr,
+                                 max_iter=max_iter, gtol=gtol, ftol=ftol, patience=patience,
+                                 progress=progress)
     if white_noise:
         return white
     models = [noise_model_for(e) if isinstance(nm, str) else nm for e, nm in zip(passes, given)]
@@ -420,30 +486,29 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None,
         if m.n != e.record.n:
             raise ValueError(f"the noise model of pass {k + 1} has {m.n} samples; its record "
                              f"has {e.record.n}")
-    theta = jnp.asarray(profile.to_unconstrained(white.params))
+    theta = np.asarray(profile.to_unconstrained(white.params))
     residuals = [np.asarray(p_) - np.asarray(m_) for p_, m_ in
                  zip(_passes(white.predicted), _passes(white.measured))]
     measured = tuple(e.measured for e in passes)
-    solve = _gls_solver(passes, profile, lm_steps)
-    phi, converged = None, white.converged
+    data, key = tuple(e._data() for e in passes), _Static(profile)
+    history, lm = list(white.history), None
     for k in range(gls_rounds):
         models = [m.estimate(r) for m, r in zip(models, residuals)]
         for j, m in enumerate(models):
             say(f"noise levels (round {k + 1}{'' if len(models) == 1 else f', pass {j + 1}'}): "
                 f"irregularity x{m.irregularity_scale:.3g} of the PSD, sensor "
                 f"{m.sensor_std:.3g} m/s^2")
-        theta, phi = solve(theta, measured, tuple(jnp.asarray(m.eigvecs.T) for m in models),
-                           tuple(jnp.asarray(1.0 / np.sqrt(m.variances())) for m in models),
-                           _prior_weight(passes, [m.mean_variance for m in models]))
-        phi = np.asarray(phi)
-        if not np.all(np.isfinite(phi)):
-            raise FloatingPointError("the generalised least-squares objective became non-finite")
-        say(f"  GLS: objective {phi[0]:.6g} -> {phi[-1]:.6g} in {lm_steps} LM steps: "
-            f"{profile.describe(profile.to_physical(theta))}")
-        p = np.asarray(profile.to_physical(theta))
-        residuals = [np.asarray(e.residual(profile.settlement(jnp.asarray(p)))) for e in passes]
-    converged = converged and abs(phi[-1] - phi[-2]) <= ftol * abs(phi[-1])
-    cov = gauss_newton_covariance(passes, profile, p, noise=models)
+        lm = _levenberg_marquardt(
+            theta, data, key, weigh=[_whitener(m) for m in models],
+            kappa=_prior_weight(passes, [m.mean_variance for m in models]), max_steps=lm_steps,
+            gtol=0.0, ftol=ftol, say=say, phase="gls", history=history, at_theta=at_theta)
+        theta, residuals, at_theta = lm.theta, lm.residuals, lm.at_theta
+        say(f"  GLS: objective {lm.trace[0]:.6g} -> {lm.trace[-1]:.6g} in {lm.steps} LM "
+            f"steps ({lm.reason}): {profile.describe(profile.to_physical(theta))}")
+    p = np.asarray(profile.to_physical(theta))
+    converged = white.converged and lm.converged
+    cov = _covariance([_whitener(m)(J) for m, J in zip(models, lm.jacobians_physical(profile))],
+                      lm.residuals, passes, models, lm.penalty_hessian_physical(profile))
     penalty = float(profile.penalty(jnp.asarray(p)))
     data_loss = float(np.mean([np.mean(r**2) / e.reference_power
                                for r, e in zip(residuals, passes)]))
@@ -451,9 +516,8 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None,
         white, params=p, std=np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov=cov,
         loss=data_loss + penalty, data_loss=data_loss,
         residual_rms=float(np.sqrt(np.mean(np.concatenate(residuals) ** 2))),
-        iterations=white.iterations + gls_rounds * lm_steps, converged=bool(converged),
-        reason=white.reason if converged else "the GLS objective still changed in its last "
-        "Levenberg-Marquardt step",
+        iterations=len(history), converged=bool(converged),
+        reason=white.reason if converged else f"GLS: {lm.reason}", history=tuple(history),
         predicted=_stack([np.asarray(m) + r for m, r in zip(measured, residuals)]),
         noise=_stack(models), white=white, seconds=time.perf_counter() - t_start)
     say(f"GLS {'converged' if converged else 'NOT converged'}; residual RMS "
@@ -467,6 +531,131 @@ def _prior_weight(passes, variances):
     mean(r^2) / P + penalty into 0.5 |r / s|^2 + kappa penalty."""
     return float(np.mean([0.5 * e.record.n * e.reference_power / v
                           for e, v in zip(passes, variances)]))
+
+
+@functools.partial(jax.jit, static_argnames=("profile",))
+def _jacobian(theta, passes, *, profile):
+    """Everything a Gauss-Newton step needs at ``theta`` (unconstrained), in one program
+    per layout and profile: each pass's residual (n_i,) m/s^2 and its Jacobian
+    (n_i, n_params) by forward mode (one column per parameter, batched), and the
+    penalty's value, gradient and Hessian. The weighting (white or whitened by a
+    noise model) is applied outside, so the least-squares and GLS stages and the
+    covariance share this one compiled program."""
+    profile = profile.value
+
+    def residuals(th):
+        s = profile.settlement(profile.to_physical(th))
+        r = tuple(_predict(d, s) - d.measured for d in passes)
+        return r, r
+
+    def penalty(th):
+        return profile.penalty(profile.to_physical(th))
+
+    J, r = jax.jacfwd(residuals, has_aux=True)(theta)
+    return r, J, penalty(theta), jax.grad(penalty)(theta), jax.hessian(penalty)(theta)
+
+
+def _white_weight(passes):
+    """Per pass: r -> w r with 0.5 sum_i |w_i r_i|^2 = mean_i mean(r_i^2) / P_i, the
+    least-squares loss's data term."""
+    def weigh(e):
+        w = math.sqrt(2.0 / (len(passes) * e.record.n * e.reference_power))
+        return lambda x: w * x
+    return [weigh(e) for e in passes]
+
+
+def _whitener(model):
+    """r (n,) or J (n, k) -> Sigma^(-1/2) r in the noise model's eigenbasis (numpy)."""
+    Ut, inv_sd = model.eigvecs.T, 1.0 / np.sqrt(model.variances())
+    return lambda x: (inv_sd if x.ndim == 1 else inv_sd[:, None]) * (Ut @ x)
+
+
+@dataclasses.dataclass(frozen=True)
+class _LMResult:
+    theta: np.ndarray
+    residuals: list  # raw (unweighted) residual of each pass at theta, m/s^2
+    jacobians: list  # their Jacobians (n_i, n_params) with respect to theta
+    trace: list  # objective at each accepted point
+    steps: int
+    converged: bool
+    reason: str
+    at_theta: tuple  # _jacobian's output at theta
+
+    def _dp_dtheta(self, profile):
+        return np.asarray(jax.jacfwd(profile.to_physical)(jnp.asarray(self.theta)))
+
+    def jacobians_physical(self, profile):
+        """The residuals' Jacobians with respect to the physical parameters: J_theta D^-1,
+        D = dp/dtheta (the reparametrisation is a bijection)."""
+        D = self._dp_dtheta(profile)
+        return [np.linalg.solve(D.T, J.T).T for J in self.jacobians]
+
+    def penalty_hessian_physical(self, profile):
+        return np.asarray(jax.hessian(profile.penalty)(jnp.asarray(profile.to_physical(
+            jnp.asarray(self.theta)))))
+
+
+def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, ftol, say,
+                         phase, history, damping=1e-3, at_theta=None) -> _LMResult:
+    """Minimise 0.5 sum_i |weigh_i(r_i(theta))|^2 + kappa penalty(theta), convergence-
+    controlled: the Gauss-Newton system is solved here (numpy, n_params^2), one
+    ``_jacobian`` evaluation per step. It stops when the largest gradient component is
+    at most ``gtol``, when the undamped Gauss-Newton step predicts a decrease of at most
+    ``ftol`` relative (the optimum at Gauss-Newton's quadratic accuracy), after
+    ``max_steps`` steps, or when no damping makes a step that lowers the objective.
+    Marquardt's diagonal damping is raised (x4) after a rejected step and lowered (/3)
+    after an accepted one. ``at_theta``: ``_jacobian``'s output at ``theta`` if known (an
+    earlier stage ended there: its ``_LMResult.at_theta``), which saves one evaluation."""
+    profile = key.value
+
+    def evaluate(th, known=None):
+        r, J, pen, g_pen, H_pen = (_jacobian(jnp.asarray(th), passes, profile=key)
+                                   if known is None else known)
+        r, J = [np.asarray(x) for x in r], [np.asarray(x) for x in J]
+        rw = np.concatenate([w(x) for w, x in zip(weigh, r)])
+        Jw = np.concatenate([w(x) for w, x in zip(weigh, J)])
+        H_pen = np.asarray(H_pen)
+        phi = 0.5 * float(rw @ rw) + kappa * float(pen)
+        g = Jw.T @ rw + kappa * np.asarray(g_pen)
+        H = Jw.T @ Jw + kappa * H_pen
+        return phi, g, H, r, J, (r, J, pen, g_pen, H_pen)
+
+    theta = np.asarray(theta, float)
+    phi, g, H, r, J, raw = evaluate(theta, at_theta)
+    if not math.isfinite(phi):
+        raise FloatingPointError(f"the {phase} objective is non-finite at the start")
+    lam, trace, steps = damping, [phi], 0
+    converged, reason = False, f"{max_steps} steps reached"
+    while True:
+        gmax = float(np.max(np.abs(g)))
+        try:
+            pred = 0.5 * float(g @ np.linalg.solve(H, g))
+        except np.linalg.LinAlgError:
+            pred = math.inf
+        if gmax <= gtol:
+            converged, reason = True, f"gradient <= gtol ({gtol:g})"
+            break
+        if 0.0 <= pred <= ftol * abs(phi):
+            converged, reason = True, f"predicted decrease <= ftol ({ftol:g})"
+            break
+        if steps >= max_steps:
+            break
+        scale = np.diag(H) + 1e-12 * np.max(np.diag(H))
+        step = -np.linalg.solve(H + lam * np.diag(scale), g)
+        trial = evaluate(theta + step)
+        steps += 1
+        _log(history, say, len(history) + 1, phase, phi, gmax, profile, theta)
+        if math.isfinite(trial[0]) and trial[0] < phi:
+            theta = theta + step
+            phi, g, H, r, J, raw = trial
+            trace.append(phi)
+            lam /= 3.0
+        else:
+            lam *= 4.0
+            if lam > 1e12:
+                reason = "no step lowers the objective"
+                break
+    return _LMResult(theta, r, J, trace, steps, converged, reason, raw)
 
 
 def _gls_solver(passes, profile, lm_steps):
@@ -536,9 +725,30 @@ def levenberg_marquardt(residual, theta0, steps, *, penalty=None, weight=1.0, da
     return th, jnp.concatenate([trace, phi[None]])
 
 
-def _fit_white(passes, profile, *, start, grid, adam_steps, adam_lr, max_iter, gtol, ftol,
-               patience, progress) -> FitResult:
-    """The least-squares stage (multi-start, Adam, L-BFGS): ``fit(noise="white")``."""
+def _screening(passes, data, screen):
+    """The passes as the multi-start grid sees them, and whether any changed: at the
+    preset ``screen`` where it is coarser than a pass's own resolution (a longer step, no
+    more modes, not both equal), else as they are."""
+    if screen is None:
+        return data, False
+    from .resolution import model_resolution
+
+    out, changed = [], False
+    for e, d in zip(passes, data):
+        modes, dt = model_resolution(e.track, screen)
+        counts = ((modes.rail, e.modes.rail), (modes.slab, e.modes.slab),
+                  (modes.base, e.modes.base))
+        coarser = dt >= e.dt and all(a <= b for a, b in counts) and (
+            dt > e.dt or any(a < b for a, b in counts))
+        out.append(dataclasses.replace(d, modes=modes, dt=dt) if coarser else d)
+        changed |= coarser
+    return tuple(out), changed
+
+
+def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam_lr, max_iter,
+               gtol, ftol, patience, progress) -> tuple:
+    """The least-squares stage (multi-start, then LM or Adam + L-BFGS): ``fit(noise="white")``'s
+    result, and ``_jacobian``'s output at its optimum (None after L-BFGS)."""
     t_start = time.perf_counter()
     say = progress if progress is not None else (lambda *a, **k: None)
     lo, hi = profile.window
@@ -555,13 +765,23 @@ def _fit_white(passes, profile, *, start, grid, adam_steps, adam_lr, max_iter, g
 
     if start is None:
         P = np.asarray(profile.grid() if grid is None else grid, float)
-        say(f"multi-start: {P.shape[0]} starts in one vmap batch")
-        grid_loss = np.asarray(_grid_losses(jnp.asarray(P), data, profile=key))
+        screened, changed = _screening(passes, data, screen)
+        at = f" at the {screen!r} resolution" if changed else ""
+        say(f"multi-start: {P.shape[0]} starts in one vmap batch{at}")
+        grid_loss, scale = (np.asarray(v) for v in
+                            _grid_losses(jnp.asarray(P), screened, profile=key))
+        if at and not np.any(np.isfinite(grid_loss)):
+            say("  every screening loss is non-finite: evaluating the starts at the passes' "
+                "own resolution")
+            grid_loss, scale = (np.asarray(v) for v in
+                                _grid_losses(jnp.asarray(P), data, profile=key))
         if not np.any(np.isfinite(grid_loss)):
             raise FloatingPointError("every multi-start loss is non-finite")
         best = int(np.nanargmin(grid_loss))
-        p0 = P[best]
-        say(f"  best start loss {grid_loss[best]:.4g}: {profile.describe(p0)}")
+        p0 = P[best] if scale[best] == 1.0 else np.asarray(profile.scaled(P[best],
+                                                                          scale[best]))
+        say(f"  best start loss {grid_loss[best]:.4g} (x{scale[best]:.3g} the grid's "
+            f"settlement): {profile.describe(p0)}")
     else:
         p0 = np.asarray(start, float)
         if p0.shape != (profile.n_params,):
@@ -569,8 +789,49 @@ def _fit_white(passes, profile, *, start, grid, adam_steps, adam_lr, max_iter, g
                              f"({', '.join(profile.names)}); got shape {p0.shape}")
         P, grid_loss = p0[None, :], np.full(1, np.nan)
     theta0 = profile.to_unconstrained(p0)
+    for e in passes:  # the compiled pieces below run traced, where simulate cannot check it
+        e.check_time_step(profile.settlement(jnp.asarray(p0)))
 
-    history, it = [], 0
+    history = []
+    if method == "lm":
+        lm = _levenberg_marquardt(theta0, data, key, weigh=_white_weight(passes), kappa=1.0,
+                                  max_steps=max_iter, gtol=gtol, ftol=ftol, say=say, phase="lm",
+                                  history=history, damping=START_DAMPING)
+        theta, converged, reason, it = lm.theta, lm.converged, lm.reason, lm.steps
+        at_theta = lm.at_theta
+        rs = lm.residuals
+        cov = _covariance(lm.jacobians_physical(profile), rs, passes, (None,) * len(passes),
+                          lm.penalty_hessian_physical(profile))
+    else:
+        at_theta = None
+        theta, converged, reason, it = _lbfgs(theta0, data, key, history, say, profile,
+                                              adam_steps=adam_steps, adam_lr=adam_lr,
+                                              max_iter=max_iter, gtol=gtol, ftol=ftol,
+                                              patience=patience)
+        cov, rs = gauss_newton_covariance(passes, profile, np.asarray(profile.to_physical(theta)),
+                                          return_residual=True)
+        rs = _passes(rs)
+    p = np.asarray(profile.to_physical(jnp.asarray(theta)))
+    measured = [np.asarray(e.measured) for e in passes]
+    penalty = float(profile.penalty(jnp.asarray(p)))
+    data_loss = float(np.mean([np.mean(r**2) / e.reference_power for r, e in zip(rs, passes)]))
+    final = data_loss + penalty
+    result = FitResult(
+        profile=profile, params=p, std=np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov=cov,
+        loss=final, data_loss=data_loss,
+        residual_rms=float(np.sqrt(np.mean(np.concatenate(rs) ** 2))), iterations=it,
+        converged=converged, reason=reason, start=p0, grid=P, grid_loss=grid_loss,
+        history=tuple(history), predicted=_stack([m + r for m, r in zip(measured, rs)]),
+        measured=_stack(measured), seconds=time.perf_counter() - t_start, method=method)
+    say(f"{'converged' if converged else 'NOT converged'} after {it} iterations ({reason}); "
+        f"loss {final:.4g}, residual RMS {result.residual_rms:.4g} m/s^2")
+    return result, at_theta
+
+
+def _lbfgs(theta0, data, key, history, say, profile, *, adam_steps, adam_lr, max_iter, gtol,
+           ftol, patience):
+    """Adam warm-up then L-BFGS (optax): ``(theta, converged, reason, iterations)``."""
+    it = 0
     theta = jnp.asarray(theta0)
     # strong types throughout: optax's initial state holds weakly typed scalars,
     # and a state whose types change between calls would recompile the step
@@ -598,24 +859,7 @@ def _fit_white(passes, profile, *, start, grid, adam_steps, adam_lr, max_iter, g
         if still >= patience:
             converged, reason = True, f"loss change <= ftol ({ftol:g}) for {patience} iterations"
             break
-
-    p = np.asarray(profile.to_physical(theta))
-    cov, rs = gauss_newton_covariance(passes, profile, p, return_residual=True)
-    rs = _passes(rs)
-    measured = [np.asarray(e.measured) for e in passes]
-    penalty = float(profile.penalty(jnp.asarray(p)))
-    data_loss = float(np.mean([np.mean(r**2) / e.reference_power for r, e in zip(rs, passes)]))
-    final = data_loss + penalty
-    result = FitResult(
-        profile=profile, params=p, std=np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov=cov,
-        loss=final, data_loss=data_loss,
-        residual_rms=float(np.sqrt(np.mean(np.concatenate(rs) ** 2))), iterations=it,
-        converged=converged, reason=reason, start=p0, grid=P, grid_loss=grid_loss,
-        history=tuple(history), predicted=_stack([m + r for m, r in zip(measured, rs)]),
-        measured=_stack(measured), seconds=time.perf_counter() - t_start)
-    say(f"{'converged' if converged else 'NOT converged'} after {it} iterations ({reason}); "
-        f"loss {final:.4g}, residual RMS {result.residual_rms:.4g} m/s^2")
-    return result
+    return np.asarray(theta), converged, reason, it
 
 
 def _log(history, say, it, phase, value, gmax, profile, theta):
@@ -684,15 +928,25 @@ def gauss_newton_covariance(exp, profile, p, *, noise=None, return_residual=Fals
     if len(noises) != len(passes):
         raise ValueError(f"noise: {len(noises)} models for {len(passes)} passes")
     p = jnp.asarray(p, float)
-    k = p.size
-    A, weights, residuals = np.zeros((k, k)), [], []
+    Js, residuals = [], []
     for e, nm in zip(passes, noises):
         def residual(q, e=e, nm=nm):
             r = e.residual(profile.settlement(q))
             return (r if nm is None else nm.whiten(r)), r
 
         J, r = jax.jacfwd(residual, has_aux=True)(p)
-        J, r = np.asarray(J), np.asarray(r)
+        Js.append(np.asarray(J))
+        residuals.append(np.asarray(r))
+    cov = _covariance(Js, residuals, passes, noises, np.asarray(jax.hessian(profile.penalty)(p)))
+    return (cov, _stack(residuals)) if return_residual else cov
+
+
+def _covariance(Js, residuals, passes, noises, H_pen):
+    """``gauss_newton_covariance`` from each pass's Jacobian (with respect to p; of the
+    whitened residual where the pass has a noise model) and raw residual."""
+    k = Js[0].shape[1]
+    A, weights = np.zeros((k, k)), []
+    for J, r, e, nm in zip(Js, residuals, passes, noises):
         n = J.shape[0]
         if nm is None:
             dof = getattr(e, "residual_dof", n)
@@ -705,8 +959,7 @@ def gauss_newton_covariance(exp, profile, p, *, noise=None, return_residual=Fals
             s2 = 1.0
         A += J.T @ J / s2
         weights.append(0.5 * n * e.reference_power / (s2 if nm is None else nm.mean_variance))
-        residuals.append(r)
-    A += float(np.mean(weights)) * np.asarray(jax.hessian(profile.penalty)(p))
+    A += float(np.mean(weights)) * H_pen
     w, V = np.linalg.eigh(0.5 * (A + A.T))
     good = w > 1e-12 * max(w.max(), 0.0)
     cov = (V[:, good] / w[good]) @ V[:, good].T
@@ -714,7 +967,7 @@ def gauss_newton_covariance(exp, profile, p, *, noise=None, return_residual=Fals
     cov[undetermined, :] = np.nan  # no correlation either
     cov[:, undetermined] = np.nan
     cov[undetermined, undetermined] = np.inf
-    return (cov, _stack(residuals)) if return_residual else cov
+    return cov
 
 
 def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rate=DEFAULT_RATE,

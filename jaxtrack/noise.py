@@ -136,7 +136,15 @@ class NoiseModel:
     @classmethod
     def from_spectrum(cls, times, f, df, S, info=None) -> NoiseModel:
         t = np.asarray(times, float)
-        R = _autocovariance(f, df, S, np.abs(t[:, None] - t[None, :]))
+        n = t.size
+        step = (t[-1] - t[0]) / max(n - 1, 1)
+        if n > 1 and np.max(np.abs(t - t[0] - step * np.arange(n))) <= 1e-9 * step:
+            # uniform sampling: R is Toeplitz, so n lags instead of n^2 (4000 frequencies
+            # x 250 000 lags cost 15 s for a 1 s record at 500 Hz)
+            k = np.arange(n)
+            R = _autocovariance(f, df, S, step * k)[np.abs(k[:, None] - k[None, :])]
+        else:
+            R = _autocovariance(f, df, S, np.abs(t[:, None] - t[None, :]))
         lam, U = np.linalg.eigh(0.5 * (R + R.T))
         return cls(np.clip(lam, 0.0, None), U, info=dict(info or {}))
 

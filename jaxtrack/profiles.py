@@ -35,6 +35,12 @@ __all__ = ["AbstractProfile", "CosineProfile", "FreeProfile", "DEFAULT_WAVELENGT
 DEFAULT_WAVELENGTH_RANGE = (3.0, 40.0)  # m
 # A scale of 10 mm puts theta = 0 near the amplitudes the paper studies.
 AMPLITUDE_SCALE = 0.010  # m
+# The multi-start grid's amplitude: the middle of the paper's 0-20 mm range. fit judges
+# each start at its best scale from a tenth to ten times this (inverse._grid_losses),
+# so one value stands for the range. On the paper's example (README, "Inverse solver")
+# 4 and 16 mm, at twice the cost, ranked the best three shapes the same; one amplitude
+# judged as given (unscaled) would have started at the wrong wavelength (14 m, not 8.5).
+DEFAULT_GRID_AMPLITUDES = (0.008,)  # m
 # Starts at exactly 0 m would be softplus(-inf); the smallest start is this (m).
 _FLOOR = 1e-6
 # Node spacing of the free-form profile: a fifth of a slab period, finer than the
@@ -71,7 +77,10 @@ class AbstractProfile(abc.ABC):
     optimiser moves freely (the bounds are built in, never clipped).
     ``penalty(p)`` is added to the loss; ``grid()`` gives multi-start points
     (n, n_params); ``describe(p)`` a one-line summary; ``shortest`` (m) the
-    shortest feature it can represent, which the record must cover.
+    shortest feature it can represent, which the record must cover. Optional:
+    ``scaled(p, c)``, the parameters of c times the settlement (with a penalty
+    quadratic under that scaling), which lets ``fit`` judge each start at its
+    best size.
     """
 
     window: tuple
@@ -187,13 +196,18 @@ class CosineProfile(AbstractProfile):
     def penalty(self, p):
         return jnp.zeros((), jnp.result_type(p))
 
-    def grid(self, amplitudes=(0.004, 0.016), n_wavelengths=4, n_centres=12):
+    def scaled(self, p, c):
+        """``p`` with every amplitude times ``c`` (the settlement times c)."""
+        return jnp.asarray(p).reshape(self.count, 3).at[:, 0].multiply(c).ravel()
+
+    def grid(self, amplitudes=DEFAULT_GRID_AMPLITUDES, n_wavelengths=4, n_centres=12):
         """Multi-start points (n, n_params) in physical units.
 
         One cosine: every amplitude x wavelength (geometric over the bounds)
         x centre (evenly over the window). K cosines: the same amplitudes and
         wavelengths for all K, with the K centres spread evenly over the window and
-        shifted together through n_centres offsets.
+        shifted together through n_centres offsets. ``fit`` judges each start at
+        its best scale (``inverse._grid_losses``), so one amplitude is enough.
         """
         lo, hi = _check_window(self.window)
         wl, wh = self.wavelength_bounds
@@ -285,7 +299,11 @@ class FreeProfile(AbstractProfile):
         d2 = z[:-2] - 2.0 * z[1:-1] + z[2:]
         return self.smoothness * jnp.sum(d2**2) / self.h**3
 
-    def grid(self, amplitudes=(0.004, 0.016), n_wavelengths=4, n_centres=12):
+    def scaled(self, p, c):
+        """``p`` times ``c``; the penalty is quadratic in p."""
+        return jnp.asarray(p) * c
+
+    def grid(self, amplitudes=DEFAULT_GRID_AMPLITUDES, n_wavelengths=4, n_centres=12):
         """Multi-start points: the one-cosine grid sampled at the nodes."""
         cos = CosineProfile(self.window)
         P = cos.grid(amplitudes, n_wavelengths, n_centres)

@@ -10,7 +10,9 @@ __all__ = ["RESOLUTIONS", "model_resolution"]
 RESOLUTIONS = {
     "paper": (1.0e-4, 1.25, 2.5),
     # twice the step and half the modes: car-body acceleration within ~2 % of
-    # "paper" (measured on a 10 mm / 10 m settlement), about 10x faster
+    # "paper" (measured on a 10 mm / 10 m settlement); 2.5x faster since the step is
+    # bound by kernel count rather than mode count (0.22 against 0.55 s for the run
+    # of the paper's 1 s fit record)
     "coarse": (2.0e-4, 2.5, 5.0),
 }
 

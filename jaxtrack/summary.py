@@ -219,7 +219,8 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
     first = passes[0]
     summary.update(
         loss=result.loss, data_loss=result.data_loss, residual_rms_m_s2=result.residual_rms,
-        iterations=result.iterations, converged=bool(result.converged), stop_reason=result.reason,
+        iterations=result.iterations, method=result.method, converged=bool(result.converged),
+        stop_reason=result.reason,
         profile=profile_name(result.profile), window_m=[float(window[0]), float(window[1])],
         **_pass_summary(first),
         resolution=resolution, vehicle=vehicle, multi_starts=int(result.grid.shape[0]),

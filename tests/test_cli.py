@@ -139,8 +139,9 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
     assert summary["slab_joint_m"] == pytest.approx(2.5)
     assert (out / "fit_acceleration.png").stat().st_size > 10_000
     assert (out / "fit_profile.png").stat().st_size > 10_000
+    assert summary["method"] == "lm"
     printed = capsys.readouterr().out
-    assert "lbfgs" in printed and "converged" in printed
+    assert " lm " in printed and "converged" in printed
 
 
 @pytest.mark.slow

@@ -460,12 +460,42 @@ def test_passes_add_their_information():
     assert float(loss(q)) == pytest.approx(0.5 * (float(la(q)) + float(lb(q))), rel=1e-12)
 
 
+def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
+    """The two least-squares optimisers (Gauss-Newton with forward-mode Jacobians; optax's
+    L-BFGS on reverse-mode gradients) minimise one loss: from one start they agree on the
+    optimum. And the multi-start's scaled losses are the loss of c x each start's
+    prediction, computed directly, at the c that minimises it."""
+    truth = jt.CosineSettlement(0.010, 8.0, 37.0)
+    rec = synthesize(truth, speed=SPEED, key=jax.random.PRNGKey(7), x0=X0, noise=0.05,
+                     duration=0.5, **MODEL)
+    exp = _experiment(rec)
+    profile = CosineProfile(window=(30.0, 44.0))
+    kw = dict(noise="white", start=[0.008, 9.0, 37.5], progress=None, ftol=1e-8)
+    lm, lbfgs = fit(exp, profile, **kw), fit(exp, profile, method="lbfgs", **kw)
+    assert lm.converged and lbfgs.converged and lbfgs.method == "lbfgs"
+    np.testing.assert_allclose(lm.params, lbfgs.params, rtol=2e-4)
+    assert lm.loss <= lbfgs.loss * (1 + 1e-6)
+    assert lm.iterations < lbfgs.iterations
+    with pytest.raises(ValueError, match="method must be 'lm' or 'lbfgs'"):
+        fit(exp, profile, method="newton", **kw)
+
+    P = jnp.asarray([[0.008, 8.0, 37.0], [0.004, 9.0, 38.0], [0.012, 7.0, 36.0]])
+    d = exp._data()
+    losses, scales = inverse._grid_losses(P, (d,), profile=inverse._Static(profile))
+    y = np.asarray(exp.measured)
+    for p, loss, c in zip(P, np.asarray(losses), np.asarray(scales)):
+        m = np.asarray(inverse._predict(d, profile.settlement(p)))
+        direct = [np.mean((k * m - y) ** 2) / np.mean(y**2) for k in (c, 1.05 * c, c / 1.05)]
+        assert loss == pytest.approx(direct[0], rel=1e-9)
+        assert direct[0] < min(direct[1:])
+
+
 def test_a_second_record_with_the_same_layout_reuses_the_compiled_fit():
     """Records are arguments of the fit's compiled pieces, not constants in them: a second
     record of the same layout (another settlement, another noise draw, another speed)
     compiles nothing new, and its fit is its own."""
-    pieces = (inverse._grid_losses, inverse._step, inverse._gls_solve)
-    small = dict(adam_steps=2, max_iter=3, gls_rounds=1, lm_steps=2, progress=None)
+    pieces = (inverse._grid_losses, inverse._jacobian)
+    small = dict(max_iter=3, gls_rounds=1, lm_steps=2, progress=None)
 
     def run(truth, seed, speed):
         rec = synthesize(truth, speed=speed, key=jax.random.PRNGKey(seed), x0=X0, noise=0.05,

@@ -44,6 +44,19 @@ def _toy_model(n=400, rate=500.0):
     return NoiseModel.from_spectrum(np.arange(n) / rate, f, f[1] - f[0], S)
 
 
+def test_a_uniform_record_s_covariance_is_the_direct_sum_over_its_lags():
+    """The Toeplitz shortcut for uniform sampling against R_ij = sum_f S cos(2 pi f |t_i - t_j|)
+    df evaluated directly, and a record with one late sample (non-uniform) the same way."""
+    f = np.linspace(0.5, 40.0, 300)
+    S = 1e-3 / (1.0 + ((f - 1.1) / 0.6) ** 2)
+    df = f[1] - f[0]
+    for t in (np.arange(60) / 500.0, np.r_[np.arange(59) / 500.0, 0.1213]):
+        lag = np.abs(t[:, None] - t[None, :])
+        direct = np.sum(S * df * np.cos(2 * np.pi * lag[..., None] * f), axis=-1)
+        np.testing.assert_allclose(NoiseModel.from_spectrum(t, f, df, S).covariance(), direct,
+                                   rtol=1e-9, atol=1e-12 * direct.max())
+
+
 def test_whitening_and_covariance_agree():
     m = _toy_model()
     m = NoiseModel(m.eigvals, m.eigvecs, irregularity_scale=2.0, sensor_std=0.01)
