@@ -6,7 +6,7 @@
 --noise 0.05``: the paper's 10 mm / 10 m settlement at 70 m, 300 km/h, paper
 resolution) and fits it. ``--baseline REV`` also times the cold and warm calls
 with the package as it was at commit ``REV`` (exported with ``git archive`` and
-put first on ``PYTHONPATH``), in the same run.
+put first on ``PYTHONPATH``), in the same run, the warm calls alternating.
 
 Each call is a fresh ``python -m jaxtrack.cli ...`` process (start-up, imports,
 compilation, the runs, figures), timed from outside. Three settings:
@@ -37,8 +37,11 @@ def call(argv, cache, out, package=None):
     if package is not None:
         env["PYTHONPATH"] = package
     t0 = time.perf_counter()
+    # cwd: "python -m" puts the working directory first on sys.path, ahead of PYTHONPATH,
+    # so a checkout's own jaxtrack/ there would shadow the baseline
     subprocess.run([sys.executable, "-m", "jaxtrack.cli", *argv, "--out", out], env=env,
-                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   cwd=os.path.dirname(out))
     return time.perf_counter() - t0
 
 
@@ -72,13 +75,16 @@ def main():
         cold = call(argv, cache, os.path.join(work, "cold"))
         size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(cache) for f in fs)
         n = sum(len(fs) for _, _, fs in os.walk(cache))
-        warm = [call(argv, cache, os.path.join(work, f"warm{k}")) for k in range(args.repeat)]
         if args.baseline is not None:
             package = export(args.baseline, os.path.join(work, "baseline"))
             base_cache = os.path.join(work, "base-cache")
             base_cold = call(argv, base_cache, os.path.join(work, "bcold"), package)
-            base_warm = [call(argv, base_cache, os.path.join(work, f"bwarm{k}"), package)
-                         for k in range(args.repeat)]
+        warm, base_warm = [], []
+        for k in range(args.repeat):  # alternated, so that a busy spell hits both alike
+            warm.append(call(argv, cache, os.path.join(work, f"warm{k}")))
+            if args.baseline is not None:
+                base_warm.append(call(argv, base_cache, os.path.join(work, f"bwarm{k}"),
+                                      package))
     finally:
         shutil.rmtree(work, ignore_errors=True)
     best_off, best_warm = min(off), min(warm)

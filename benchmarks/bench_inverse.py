@@ -10,8 +10,10 @@ commit before fits took their records as arguments; exported with ``git archive`
 run in its own process; ``''`` skips it).
 
 Twin experiments as in tests/test_inverse.py: a 70 m track (coarse) or the paper's
-track (paper), 5 % noise. Loss evaluations are counted inside the compiled code
-(a host callback in the loss), so line-search trials are included.
+track (paper), 5 % noise, fitted with white noise by each least-squares optimiser in
+the same run: Levenberg-Marquardt (the default; its Jacobian evaluations counted,
+rejected steps included) and Adam + L-BFGS (``method="lbfgs"``, the default before;
+its iterations include line-search trials only through their time).
 """
 
 import argparse
@@ -125,50 +127,54 @@ def main():
           f"batch {t_batch / P.shape[0]:.3f} s/start: ratio {t_batch / P.shape[0] / t_loop:.2f} "
           f"(batch compile {t_compile_b:.1f} s)")
 
-    # whole fits, with loss evaluations counted as they run
+    data, key = (exp._data(),), inverse._Static(profile)
+    _, t_compile_j = _timed(lambda th: inverse._jacobian(th, data, profile=key), theta)
+    _, t_jac = _timed(lambda th: inverse._jacobian(th, data, profile=key), theta)
+    print(f"Jacobian ({profile.n_params} forward-mode columns) {t_jac:.3f} s = "
+          f"{t_jac / t_one:.1f} forward runs (compile {t_compile_j:.1f} s)")
+
+    # whole fits by each optimiser, Jacobian evaluations counted as they run
     count = [0]
-    original = inverse._loss
+    original = inverse._jacobian
 
-    def counting(p, passes, profile_):
-        jax.debug.callback(lambda: count.__setitem__(0, count[0] + 1))
-        return original(p, passes, profile_)
+    def counting(theta_, passes, profile):
+        count[0] += 1
+        return original(theta_, passes, profile=profile)
 
-    # the fit's compiled pieces look _loss up when they are traced: clear what this
-    # process compiled before, so every piece is traced again with the counting loss
-    jax.clear_caches()
-    inverse._loss = counting
+    truth2 = jt.SettlementSum((jt.CosineSettlement(0.008, 8.0, c - 6.0),
+                               jt.CosineSettlement(0.005, 10.0, c + 4.0)))
+    exp2 = Experiment.from_record(
+        synthesize(truth2, speed=speed, key=jax.random.PRNGKey(1), x0=x0, noise=0.05,
+                   **model), **model)
+    two = CosineProfile(window=exp2.coverage, count=2)
+    free = FreeProfile(window=exp2.coverage)
+    cases = (("cosine, start 30 % off", exp, profile, dict(start=[0.007, 13.0, c + 3.0])),
+             ("cosine, multi-start", exp, profile, {}),
+             ("two cosines, two-bump record, multi-start", exp2, two, {}),
+             (f"free form, {free.n_params} nodes, from level", exp2, free,
+              dict(start=np.zeros(free.n_params))))
+    x = np.linspace(*free.window, 1001)
+    inverse._jacobian = counting
     try:
-        for name, kw in (("cosine, start 30 % off", dict(start=[0.007, 13.0, c + 3.0])),
-                         ("cosine, multi-start", {})):
-            count[0] = 0
-            r = fit(exp, profile, progress=None, **kw)
-            evals = count[0] - (0 if "start" in kw else 1)  # the vmap batch calls back once
-            print(f"{name}: {r.seconds:.1f} s, {r.iterations} iterations, {evals} loss+gradient "
-                  f"evaluations ({evals / max(r.iterations, 1):.2f} per iteration) = "
-                  f"{evals * t_vg:.1f} s of gradients; {profile.describe(r.params)}")
-        truth2 = jt.SettlementSum((jt.CosineSettlement(0.008, 8.0, c - 6.0),
-                                   jt.CosineSettlement(0.005, 10.0, c + 4.0)))
-        exp2 = Experiment.from_record(
-            synthesize(truth2, speed=speed, key=jax.random.PRNGKey(1), x0=x0, noise=0.05,
-                       **model), **model)
-        two = CosineProfile(window=exp2.coverage, count=2)
-        count[0] = 0
-        r = fit(exp2, two, progress=None)
-        print(f"two cosines on the two-bump record: {r.seconds:.1f} s, {r.iterations} iterations, "
-              f"{count[0] - 1} evaluations, converged {r.converged}; {two.describe(r.params)} "
-              f"(truth 8 mm / 8 m at {c - 6:g} m, 5 mm / 10 m at {c + 4:g} m)")
-        free = FreeProfile(window=exp2.coverage)
-        count[0] = 0
-        r = fit(exp2, free, progress=None)
-        x = np.linspace(*free.window, 1001)
-        rms = np.sqrt(np.mean((np.asarray(r.settlement(x)) - np.asarray(truth2(x))) ** 2))
-        evals = count[0] - 1
-        print(f"free form, {free.n_params} nodes: {r.seconds:.1f} s, {r.iterations} iterations, "
-              f"{evals} evaluations ({evals / r.iterations:.2f} per iteration), converged "
-              f"{r.converged}; RMS error {100 * rms / 0.008:.1f} % of the peak, deepest node "
-              f"{1e3 * r.params.max():.2f} mm (truth 8)")
+        for name, e, prof, kw in cases:
+            seconds = {}
+            for method in ("lm", "lbfgs"):
+                count[0] = 0
+                r = fit(e, prof, noise="white", method=method, progress=None, **kw)
+                seconds[method] = r.seconds
+                what = (f"{r.iterations} steps, {count[0]} Jacobians" if method == "lm" else
+                        f"{r.iterations} iterations")
+                if prof is free:
+                    rms = np.sqrt(np.mean((np.asarray(r.settlement(x)) - np.asarray(truth2(x)))
+                                          ** 2))
+                    found = f"RMS error {100 * rms / 0.008:.1f} % of the peak"
+                else:
+                    found = prof.describe(r.params)
+                print(f"{name}, {method}: {r.seconds:.1f} s, {what}, converged {r.converged}, "
+                      f"data loss {r.data_loss:.4g}; {found}")
+            print(f"  lm / lbfgs time: {seconds['lm'] / seconds['lbfgs']:.2f}")
     finally:
-        inverse._loss = original
+        inverse._jacobian = original
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 

@@ -227,8 +227,8 @@ def _cmd_run(args) -> int:
     results, leading = {}, {}
     scenario = Scenario(track, vehicle, settlement, speed=speed, contact=law,
                         irregularity=irregularity, x0=x0)
-    for case, run in (("contact_failure", scenario), ("perfect_contact",
-                                                      scenario.perfect_contact())):
+    # one pytree structure for both: the second run reuses the first one's trace and program
+    for case, run in zip(("contact_failure", "perfect_contact"), scenario.with_perfect_contact()):
         r = simulate(run)
         results[case] = r
         summary["dynamic"][case] = dynamic_summary(r, ride=irregularity is not None)

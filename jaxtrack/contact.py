@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from ._pytree import check_positive, pytree_dataclass
 
-__all__ = ["Bilateral", "ExactContact", "SmoothContact", "DEFAULT_SMOOTH_WIDTH", "contact_law"]
+__all__ = ["Bilateral", "BilateralShare", "ExactContact", "SmoothContact", "DEFAULT_SMOOTH_WIDTH", "contact_law"]
 
 # 1 um: 60x smaller than the 0.06 mm far-field subgrade compression under the
 # track's weight, so the smooth law's force at zero gap (k3 * width * ln 2 =
@@ -67,6 +67,32 @@ def contact_law(name: str, width: float = DEFAULT_SMOOTH_WIDTH):
     if name == "smooth":
         return SmoothContact(width)
     raise ValueError(f"contact must be 'exact' or 'smooth'; got {name!r}")
+
+
+@pytree_dataclass
+class BilateralShare:
+    """``law`` with a share ``bilateral`` of perfect contact: 0 is ``law``, 1 is
+    ``Bilateral``, both exactly (``(1 - t) law + t bilateral``, with t a leaf).
+
+    One pytree type for a run and its perfect-contact comparison
+    (``Scenario.with_perfect_contact``), so that both are one compiled program.
+    """
+
+    law: object
+    bilateral: float
+
+    def engagement(self, g):
+        t = self.bilateral
+        return (1.0 - t) * self.law.engagement(g) + t
+
+    def compression(self, g):
+        t = self.bilateral
+        return (1.0 - t) * self.law.compression(g) + t * g
+
+    def linearise(self, g):
+        t = self.bilateral
+        h, r = self.law.linearise(g)
+        return (1.0 - t) * h + t, (1.0 - t) * r
 
 
 @pytree_dataclass

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from ._pytree import pytree_dataclass
-from .contact import Bilateral, ExactContact
+from .contact import Bilateral, BilateralShare, ExactContact
 from .dynamics import CLEARANCE, DEFAULT_SPEED, DEFAULT_X0
 from .irregularity import IrregularitySum
 from .settlement import UniformSettlement
@@ -91,6 +91,25 @@ class Scenario:
                                                                        self.settlement)
         return self.replace(contact=Bilateral(), settlement=UniformSettlement(0.0),
                             irregularity=IrregularitySum(parts))
+
+    def with_perfect_contact(self) -> tuple:
+        """``(run, comparison)``: this scenario and ``perfect_contact()``, built as one pytree
+        structure so that both run in one compiled program (one trace, one compilation, one
+        trace of the time-step check): the law with its bilateral share as a leaf (0, 1;
+        ``contact.BilateralShare``), and the settlement both on the subgrade and on the rail,
+        at zero amplitude where it does not act. Same numbers as the two built plainly.
+        Needs a settlement with an ``amplitude`` (``CosineSettlement``)."""
+        s = self.settlement
+        if not hasattr(s, "amplitude"):
+            raise ValueError("with_perfect_contact needs a settlement with an amplitude "
+                             f"(CosineSettlement); got {type(s).__name__}")
+        flat = dataclasses.replace(s, amplitude=0.0 * s.amplitude)
+        parts = () if self.irregularity is None else (self.irregularity,)
+        run = self.replace(contact=BilateralShare(self.contact, 0.0),
+                           irregularity=IrregularitySum(parts + (flat,)))
+        comparison = self.replace(contact=BilateralShare(self.contact, 1.0), settlement=flat,
+                                  irregularity=IrregularitySum(parts + (s,)))
+        return run, comparison
 
 
 def layout_for(vehicle, wavelength: float, centre: float = 70.0):

@@ -32,6 +32,26 @@ def test_perfect_contact_is_the_settlement_on_the_rail_over_a_level_bilateral_su
     assert set(lead) == {"unloading_kN", "peak_kN", "rail_before_section_mm", "rail_at_centre_mm"}
 
 
+def test_the_paired_runs_are_the_plain_ones_in_one_structure():
+    """with_perfect_contact: the run and its comparison share one pytree structure (so one
+    compiled program), and give what the scenario and perfect_contact() give, for the exact
+    and the smooth law, with and without irregularity."""
+    irr = jt.sample_irregularity(jax.random.PRNGKey(0), TRACK.x_start, TRACK.x_end)
+    for law, irregularity in ((jt.ExactContact(), None), (jt.SmoothContact(1e-5), irr)):
+        s = jt.Scenario(TRACK, jt.Vehicle(), SETTLED, x0=60.0, contact=law,
+                        irregularity=irregularity)
+        run, comparison = s.with_perfect_contact()
+        assert jax.tree_util.tree_structure(run) == jax.tree_util.tree_structure(comparison)
+        for paired, plain in ((run, s), (comparison, s.perfect_contact())):
+            a, b = jt.simulate(paired, **SHORT), jt.simulate(plain, **SHORT)
+            for name in ("wheel_force", "carbody_acc", "rail_field", "subgrade_field"):
+                np.testing.assert_allclose(np.asarray(getattr(a, name)),
+                                           np.asarray(getattr(b, name)), rtol=1e-12,
+                                           atol=1e-12 * float(jnp.max(jnp.abs(getattr(b, name)))))
+    with pytest.raises(ValueError, match="needs a settlement with an amplitude"):
+        jt.Scenario(TRACK, jt.Vehicle(), jt.UniformSettlement(0.001)).with_perfect_contact()
+
+
 def test_scenario_is_a_pytree_that_jit_vmap_and_grad_take_as_it_is():
     s = jt.Scenario(TRACK, jt.Vehicle(), SETTLED, x0=60.0)
     leaves, tree = jax.tree_util.tree_flatten(s)
