@@ -366,7 +366,7 @@ def _add_model_args(p):
     p.add_argument("--resolution", choices=tuple(RESOLUTIONS), default="paper",
                    help="model resolution: paper (dt 1e-4 s, rail modes to 1.25 m) or coarse "
                         "(dt 2e-4 s, rail modes to 2.5 m; ~2%% off in car-body acceleration, "
-                        "~10x faster)")
+                        "2.5x faster)")
     default = Track()
     p.add_argument("--track-slabs", type=int, default=default.n_slabs,
                    help=f"track length in slabs of {default.slab_period:g} m, from x = "

@@ -245,7 +245,7 @@ class Experiment:
 
     def predict(self, settlement):
         """Model car-body acceleration (m/s^2) at the record's times, band-passed if asked."""
-        return self._filter(self._model(settlement))
+        return _predict(self._data(), settlement)  # what the compiled fit computes
 
     @property
     def measured(self):
@@ -475,7 +475,7 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
     say = progress if progress is not None else (lambda *a, **k: None)
     if method not in ("lm", "lbfgs"):
         raise ValueError(f"method must be 'lm' or 'lbfgs'; got {method!r}")
-    white, at_theta = _fit_white(passes, profile, start=start, grid=grid, method=method,
+    white, theta, at_theta = _fit_white(passes, profile, start=start, grid=grid, method=method,
                                  screen=screen, adam_steps=adam_steps, adam_lr=adam_lr,
                                  max_iter=max_iter, gtol=gtol, ftol=ftol, patience=patience,
                                  progress=progress)
@@ -486,7 +486,6 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
         if m.n != e.record.n:
             raise ValueError(f"the noise model of pass {k + 1} has {m.n} samples; its record "
                              f"has {e.record.n}")
-    theta = np.asarray(profile.to_unconstrained(white.params))
     residuals = [np.asarray(p_) - np.asarray(m_) for p_, m_ in
                  zip(_passes(white.predicted), _passes(white.measured))]
     measured = tuple(e.measured for e in passes)
@@ -748,7 +747,8 @@ def _screening(passes, data, screen):
 def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam_lr, max_iter,
                gtol, ftol, patience, progress) -> tuple:
     """The least-squares stage (multi-start, then LM or Adam + L-BFGS): ``fit(noise="white")``'s
-    result, and ``_jacobian``'s output at its optimum (None after L-BFGS)."""
+    result, its unconstrained optimum (an optimum on a bound has no finite inverse of its
+    physical parameters) and ``_jacobian``'s output there (None after L-BFGS)."""
     t_start = time.perf_counter()
     say = progress if progress is not None else (lambda *a, **k: None)
     lo, hi = profile.window
@@ -825,7 +825,7 @@ def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam
         measured=_stack(measured), seconds=time.perf_counter() - t_start, method=method)
     say(f"{'converged' if converged else 'NOT converged'} after {it} iterations ({reason}); "
         f"loss {final:.4g}, residual RMS {result.residual_rms:.4g} m/s^2")
-    return result, at_theta
+    return result, np.asarray(theta), at_theta
 
 
 def _lbfgs(theta0, data, key, history, say, profile, *, adam_steps, adam_lr, max_iter, gtol,

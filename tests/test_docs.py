@@ -29,6 +29,7 @@ def test_inverse_defaults_are_documented():
                       (profiles, "DEFAULT_SMOOTHNESS"), (inverse, "DEFAULT_RATE"),
                       (record, "MIN_SAMPLES"), (record, "MAX_POSITION_DEVIATION"),
                       (noise, "DEFAULT_IRREGULARITY_WAVELENGTHS"), (noise, "DEFAULT_N_FREQ"),
-                      (inverse, "DEFAULT_GLS_ROUNDS"), (inverse, "DEFAULT_LM_STEPS")):
+                      (inverse, "DEFAULT_GLS_ROUNDS"), (inverse, "DEFAULT_LM_STEPS"),
+                      (profiles, "DEFAULT_GRID_AMPLITUDES"), (inverse, "START_DAMPING")):
         assert hasattr(mod, name)
         assert f"{mod.__name__.split('.')[-1]}.{name}" in README, name
