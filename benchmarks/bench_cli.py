@@ -31,6 +31,8 @@ import sys
 import tempfile
 import time
 
+from _baseline import export
+
 
 def call(argv, cache, out, package=None):
     env = {**os.environ, "JAXTRACK_CACHE_DIR": cache}
@@ -43,16 +45,6 @@ def call(argv, cache, out, package=None):
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                    cwd=os.path.dirname(out))
     return time.perf_counter() - t0
-
-
-def export(rev, into):
-    """The package at commit ``rev`` under ``into`` (for PYTHONPATH)."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    archive = subprocess.run(["git", "-C", root, "archive", rev, "jaxtrack"],
-                             capture_output=True, check=True)
-    os.makedirs(into)
-    subprocess.run(["tar", "-x", "-C", into], input=archive.stdout, check=True)
-    return into
 
 
 def main():
@@ -76,7 +68,9 @@ def main():
         size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(cache) for f in fs)
         n = sum(len(fs) for _, _, fs in os.walk(cache))
         if args.baseline is not None:
-            package = export(args.baseline, os.path.join(work, "baseline"))
+            package = os.path.join(work, "baseline")
+            if not export(args.baseline, package):
+                raise SystemExit(f"--baseline {args.baseline}: not in this git checkout")
             base_cache = os.path.join(work, "base-cache")
             base_cold = call(argv, base_cache, os.path.join(work, "bcold"), package)
         warm, base_warm = [], []

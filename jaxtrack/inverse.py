@@ -195,11 +195,7 @@ class Experiment:
         ``settlement`` (``dynamics.check_time_step``); the fit's compiled pieces cannot."""
         from .dynamics import check_time_step
 
-        f = functools.partial(jnp.asarray, dtype=float)
-        check_time_step(Scenario(self.track, self.vehicle, settlement, speed=f(self.speed),
-                                 contact=self.contact, irregularity=self.irregularity,
-                                 x0=f(self.x0), acceleration=f(self.acceleration),
-                                 jerk=f(self.jerk)), modes=self.modes, dt=self.dt)
+        check_time_step(_scenario(self._data(), settlement), modes=self.modes, dt=self.dt)
 
     def _model(self, settlement):
         return _model_acc(self._data(), settlement)
@@ -291,6 +287,12 @@ class _Pass:
     rate: float = static(1.0)  # Hz, for the band-pass
 
 
+def _scenario(d: _Pass, settlement) -> Scenario:
+    return Scenario(d.track, d.vehicle, settlement, speed=d.speed, contact=d.contact,
+                    irregularity=d.irregularity, x0=d.x0, acceleration=d.acceleration,
+                    jerk=d.jerk)
+
+
 def _model_acc(d: _Pass, settlement):
     """(n,) model car-body acceleration at the sensor, at the record's times."""
     # throw=False: every parameter here was checked when its object was built, and the
@@ -298,10 +300,8 @@ def _model_acc(d: _Pass, settlement):
     # programs out of the persistent compilation cache (5 s of compilation each, every
     # process). A traced value out of range still cannot pass silently: it gives NaN,
     # which fit refuses.
-    r = simulate(Scenario(d.track, d.vehicle, settlement, speed=d.speed, contact=d.contact,
-                          irregularity=d.irregularity, x0=d.x0, acceleration=d.acceleration,
-                          jerk=d.jerk),
-                 modes=d.modes, dt=d.dt, duration=d.duration, throw=False)
+    r = simulate(_scenario(d, settlement), modes=d.modes, dt=d.dt, duration=d.duration,
+                 throw=False)
     acc = jnp.interp(d.elapsed, r.t, r.carbody_acc + d.sensor_offset * r.carbody_pitch_acc)
     return jnp.where(r.result == RESULTS.invalid_input, jnp.nan, acc)
 
@@ -613,14 +613,13 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
         r, J = [np.asarray(x) for x in r], [np.asarray(x) for x in J]
         rw = np.concatenate([w(x) for w, x in zip(weigh, r)])
         Jw = np.concatenate([w(x) for w, x in zip(weigh, J)])
-        H_pen = np.asarray(H_pen)
         phi = 0.5 * float(rw @ rw) + kappa * float(pen)
         g = Jw.T @ rw + kappa * np.asarray(g_pen)
-        H = Jw.T @ Jw + kappa * H_pen
-        return phi, g, H, r, J, (r, J, pen, g_pen, H_pen)
+        H = Jw.T @ Jw + kappa * np.asarray(H_pen)
+        return phi, g, H, (r, J, pen, g_pen, H_pen)
 
     theta = np.asarray(theta, float)
-    phi, g, H, r, J, raw = evaluate(theta, at_theta)
+    phi, g, H, raw = evaluate(theta, at_theta)
     if not math.isfinite(phi):
         raise FloatingPointError(f"the {phase} objective is non-finite at the start")
     lam, trace, steps = damping, [phi], 0
@@ -646,7 +645,7 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
         _log(history, say, len(history) + 1, phase, phi, gmax, profile, theta)
         if math.isfinite(trial[0]) and trial[0] < phi:
             theta = theta + step
-            phi, g, H, r, J, raw = trial
+            phi, g, H, raw = trial
             trace.append(phi)
             lam /= 3.0
         else:
@@ -654,7 +653,7 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
             if lam > 1e12:
                 reason = "no step lowers the objective"
                 break
-    return _LMResult(theta, r, J, trace, steps, converged, reason, raw)
+    return _LMResult(theta, raw[0], raw[1], trace, steps, converged, reason, raw)
 
 
 def _gls_solver(passes, profile, lm_steps):
