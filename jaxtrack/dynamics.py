@@ -429,6 +429,14 @@ class _Model:
                  + self.hertz.compression(p0))
         return jnp.concatenate([q, self.vehicle.static_state(seats)]), result
 
+    def track_at_rest(self):
+        """The modal track settled under its own weight, no vehicle on it (stage 1 in this
+        model's modes): ``(q, RESULTS code)``. A line run's reference state (``jaxtrack.line``)."""
+        flex = solve_static(self.track, self.settlement, contact=self.contact, throw=False)
+        g_start = jax.lax.stop_gradient(flex.z_base - flex.settlement)
+        xw = self.wheel_x(0)
+        return self._modal_static(self.tm.rail_shapes_at(xw), jnp.zeros_like(xw), g_start)
+
     def _modal_static(self, wheel_shapes, p0, g_start, max_iter=50):
         """Solve K q + Phi_b^T F3(q) = gravity + wheel loads on the modal track (V = 0).
 

@@ -36,15 +36,17 @@ CHECKPOINTS = (None, "step", "nested")
 
 
 def zhai_integrate(accel, fields, X0, V0, *, dt, n_blocks, block, psi=0.5, phi=0.5,
-                   checkpoint="step"):
+                   checkpoint="step", A_prev=None):
     """Integrate ``n_blocks * block`` steps.
 
     ``accel(X, V, n) -> (A, out)`` gives the accelerations at step ``n`` and a
     pytree of per-step outputs; ``fields(X, V, n)`` gives the per-block outputs
     at the first step of each block. Returns ``(final carry, outs, fields)``
-    with ``outs`` leaves of leading size ``n_blocks * block``.
+    with ``outs`` leaves of leading size ``n_blocks * block``. ``A_prev``
+    continues an earlier run from its final carry's accelerations (default: a
+    first step, A_{-1} = A_0).
     """
-    A0, _ = accel(X0, V0, 0)
+    A0 = accel(X0, V0, 0)[0] if A_prev is None else A_prev
 
     def step(carry, n):
         X, V, A_prev = carry

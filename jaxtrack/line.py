@@ -1,0 +1,370 @@
+"""A train over a line of any length: one continuous run on a track segment that moves with it.
+
+A kilometre of track is never one modal basis here: the step's cost grows with
+the square of the mode count and the count with the length. The vehicle runs
+instead on a segment laid like the paper's track (150 m by default) whose slabs
+line up with the line's. Every ``hop`` the segment is re-laid a whole number of
+slabs further on, so that the vehicle stays ``behind`` metres clear of its
+rear support and the supports never come near a wheel. At each hop the track's
+state is handed over as its dynamic part on top of the new segment's own static
+equilibrium (stage 1 on the new stretch of settled line, without the vehicle):
+
+    q_new = S_new + P (q_old - S_old),   v_new = P v_old,   a_new = P a_old
+
+``P`` is the mass-weighted (L2) projection of the old sine modes, moved by the
+hop, onto the new ones (closed form, rail and base), and slab modes pass from
+slab to slab unchanged; what leaves the segment's rear end and what enters at
+its front are far from the vehicle, where the dynamic part is nil. Zhai's
+two-step history (the previous step's accelerations) is handed over the same
+way, so no step restarts the scheme. The vehicle's coordinates are absolute and
+pass unchanged. Settlement and irregularity are evaluated in line coordinates.
+
+Cost: each step is the segment's (independent of the line's length); each hop
+adds a vehicle-free static solve and three small projections. Memory: the
+series saved every ``save_every`` steps, nothing per step, nothing per metre of
+line but the irregularity's samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._pytree import _concrete, check_range, pytree_dataclass, static
+from .dynamics import DEFAULT_DT, _Model, _travel, _unpack_series, check_time_step
+from .integrator import zhai_integrate
+from .irregularity import Irregularity, sample_irregularity
+
+__all__ = ["LineResult", "simulate_line", "synthesize_line", "line_reach", "DEFAULT_HOP",
+           "DEFAULT_BEHIND", "DEFAULT_AHEAD", "DEFAULT_LEAD_IN"]
+
+# Where the vehicle rides on its segment (default 150 m). The rear wheelset starts each hop
+# DEFAULT_BEHIND past the rear support; the leading one ends it at least DEFAULT_AHEAD short
+# of the front support. The paper's own run starts the rear wheelset 10 m onto its track;
+# the margins here are wider because the vehicle passes the whole segment's length of
+# static and dynamic state to the next one (the line test checks them against one long
+# track, and that doubling them changes little).
+DEFAULT_HOP = 0.25  # s between re-layings: 21 m at 300 km/h
+DEFAULT_BEHIND = 30.0  # m
+DEFAULT_AHEAD = 40.0  # m
+# A synthetic line record starts this far into its run: the vehicle's start from rest on an
+# irregular rail is a transient of the size of the irregularity response (inverse.synthesize).
+DEFAULT_LEAD_IN = 100.0  # m
+
+
+@pytree_dataclass
+class _Shifted:
+    """A profile of line coordinates seen from a segment laid ``offset`` further on."""
+
+    profile: object
+    offset: jnp.ndarray  # m
+
+    def __call__(self, x):
+        return self.profile(x + self.offset)
+
+    section = None  # the line checks its own coverage
+
+
+@pytree_dataclass
+class LineResult:
+    """Time histories of a line run (SI, z down, line coordinates), saved every
+    ``save_every`` steps; each field as in ``DynamicResult``."""
+
+    t: jnp.ndarray  # (nt,) s
+    wheel_x: jnp.ndarray  # (nt, n_wheels) m, line coordinates
+    wheel_force: jnp.ndarray  # (nt, n_wheels) N
+    carbody_acc: jnp.ndarray  # (nt,) m/s^2
+    carbody_pitch_acc: jnp.ndarray  # (nt,) rad/s^2
+    carbody_acc_bogie: jnp.ndarray  # (nt, 2) m/s^2
+    bogie_acc: jnp.ndarray  # (nt, 2) m/s^2
+    rail_under_wheel: jnp.ndarray  # (nt, n_wheels) m
+    max_fastener_force: jnp.ndarray  # (nt,) N
+    max_subgrade_force: jnp.ndarray  # (nt,) N
+    segment_start: jnp.ndarray  # (n_hops,) m, line coordinate of each hop's segment start
+    result: jnp.ndarray  # (n_hops,) RESULTS code of each hop's static contact iteration
+    static_wheel_load: jnp.ndarray  # N
+    scenario: object
+    dt: float = static(DEFAULT_DT)
+    save_every: int = static(1)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Schedule:
+    """Where each hop lays the segment (numpy, from the concrete kinematics)."""
+
+    n_hops: int
+    hop_steps: int
+    offsets: np.ndarray  # (n_hops,) m the segment is laid further on than scenario.track
+    moves: np.ndarray  # (n_hops,) index into shifts: the hop's move from the previous segment
+    shifts: tuple  # distinct moves, whole slabs (the first is 0: the first hop)
+    x_local: np.ndarray  # (n_hops,) m, the leading wheelset on its segment at the hop start
+    speed: np.ndarray  # (n_hops,) m/s at the hop start
+    acceleration: np.ndarray  # (n_hops,) m/s^2 at the hop start
+
+
+def _schedule(track, rear, *, x0, speed, acceleration, jerk, dt, duration, hop, save_every,
+              behind, ahead) -> _Schedule:
+    check_range("dt", dt, 0.0, lo_open=True, unit="s")
+    check_range("duration", duration, 0.0, lo_open=True, unit="s")
+    check_range("save_every", save_every, 1)
+    check_range("behind", behind, 0.0, unit="m")
+    check_range("ahead", ahead, 0.0, unit="m")
+    check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
+    # a hop is whole saved intervals
+    hop_steps = max(save_every, int(round(hop / dt / save_every)) * save_every)
+    n_hops = math.ceil(duration / (hop_steps * dt) - 1e-9)
+    t = hop_steps * dt * np.arange(n_hops + 1)
+    stops = [r.real for r in np.atleast_1d(np.roots([0.5 * jerk, acceleration, speed]))
+             if abs(r.imag) < 1e-9 and 0.0 < r.real <= t[-1]]
+    if stops:
+        raise ValueError(f"acceleration: the train would stop at t = {min(stops):.4g} s, within "
+                         f"the run ({t[-1]:g} s in whole hops; speed {speed:g} m/s, "
+                         f"acceleration {acceleration:g} m/s^2, jerk {jerk:g} m/s^3); jaxtrack "
+                         "models a train moving forward")
+    v = speed + t * (acceleration + 0.5 * jerk * t)
+    lead = x0 + _travel(speed, acceleration, jerk, t)
+    period = float(track.slab_period)
+    start = track.x_start + behind + rear  # the leading wheelset's place at a hop start
+    offsets = period * np.floor((lead[:-1] - start) / period + 1e-9)
+    travel = np.max(lead[1:] - lead[:-1])
+    room = track.x_end - ahead - (start + period)
+    if travel > room:
+        raise ValueError(
+            f"hop: the vehicle runs up to {travel:.4g} m per hop, but its segment "
+            f"({track.length:g} m, {behind:g} m behind the rear wheelset, {ahead:g} m ahead "
+            f"of the leading one) leaves room for {max(room, 0.0):.4g} m; hop must be <= "
+            f"{max(room, 0.0) / (travel / (hop_steps * dt)):.3g} s, or lay a longer segment")
+    moves_m = np.diff(offsets, prepend=offsets[0])
+    slabs = np.rint(moves_m / period).astype(int)
+    shifts, moves = np.unique(np.concatenate([[0], slabs]), return_inverse=True)
+    return _Schedule(n_hops, hop_steps, offsets, moves[1:], tuple(int(s) for s in shifts),
+                     lead[:-1] - offsets, v[:-1],
+                     acceleration + jerk * t[:-1])
+
+
+@functools.lru_cache(maxsize=32)
+def _sine_shift(n, length, d):
+    """(n, n) ``P_jk = (2/L) int_0^{L-d} sin(j pi s/L) sin(k pi (s+d)/L) ds``: sine modes of
+    a span moved by ``d`` onto those of the span, the stretch that left it dropped."""
+    if d == 0.0:
+        return np.eye(n)
+    j = np.arange(1, n + 1)[:, None]
+    k = np.arange(1, n + 1)[None, :]
+    ell, beta = length - d, k * np.pi * d / length
+
+    def cos_integral(alpha, phase):  # int_0^ell cos(alpha s + phase) ds
+        safe = np.where(alpha == 0.0, 1.0, alpha)
+        return np.where(alpha == 0.0, ell * np.cos(phase),
+                        (np.sin(alpha * ell + phase) - np.sin(phase)) / safe)
+
+    w = np.pi / length
+    out = (cos_integral((j - k) * w, -beta) - cos_integral((j + k) * w, beta)) / length
+    out.flags.writeable = False
+    return out
+
+
+def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_HOP,
+                  save_every=20, behind=DEFAULT_BEHIND, ahead=DEFAULT_AHEAD) -> LineResult:
+    """Run ``scenario`` over a line of any length (see the module docstring).
+
+    ``scenario.track`` is the segment (its layout sets the line's slab joints:
+    at ``track.x_start`` plus whole slab periods); ``settlement``,
+    ``irregularity`` and ``x0`` are in line coordinates and may lie anywhere
+    the run reaches. ``duration`` (s) is rounded up to whole hops; series are
+    saved every ``save_every`` steps (20: 500 Hz at the default step).
+    Kinematics, ``dt`` and the layout must be concrete.
+    """
+    track, vehicle = scenario.track, scenario.vehicle
+    modes = track.default_modes() if modes is None else modes
+    concrete = [_concrete(v) for v in (scenario.x0, scenario.speed, scenario.acceleration,
+                                       scenario.jerk)]
+    if any(v is None for v in concrete):
+        raise ValueError("simulate_line needs concrete x0, speed, acceleration and jerk "
+                         "(they place the segment)")
+    x0, speed, acc, jerk = (float(v) for v in concrete)
+    rear = -float(np.min(np.asarray(vehicle.wheel_offsets())))
+    plan = _schedule(track, rear, x0=x0, speed=speed, acceleration=acc, jerk=jerk, dt=float(dt),
+                     duration=float(duration), hop=float(hop), save_every=int(save_every),
+                     behind=float(behind), ahead=float(ahead))
+    reach = (float(plan.offsets[0] + track.x_start), float(plan.offsets[-1] + track.x_end))
+    _check_reach(scenario, reach)
+    scenario = scenario.replace(hertz=scenario.wheel_rail)
+    first = _hop_scenario(scenario, plan.offsets[0], plan.x_local[0], plan.speed[0],
+                          plan.acceleration[0])
+    X0, _ = _start(first, modes=modes)
+    check_time_step(first, modes=modes, dt=float(dt), X0=X0)
+    L = float(track.length)
+    tm_counts = (modes.rail, modes.base)
+    P_r = np.stack([_sine_shift(tm_counts[0], L, s * track.slab_period) for s in plan.shifts])
+    P_b = np.stack([_sine_shift(tm_counts[1], L, s * track.slab_period) for s in plan.shifts])
+    hops = (jnp.asarray(plan.offsets), jnp.asarray(plan.moves), jnp.asarray(plan.x_local),
+            jnp.asarray(plan.speed), jnp.asarray(plan.acceleration))
+    return _run_line(scenario, X0, hops, jnp.asarray(P_r), jnp.asarray(P_b),
+                     jnp.asarray(plan.shifts), modes=modes, dt=float(dt),
+                     hop_steps=plan.hop_steps, save_every=int(save_every))
+
+
+def _check_reach(scenario, reach):
+    lo, hi = reach
+    section = scenario.section
+    if section is not None:
+        a, b = (_concrete(v) for v in section)
+        if a is not None and b is not None and (a < lo or b > hi):
+            raise ValueError(f"settlement section [{float(a):g}, {float(b):g}] m must lie "
+                             f"within the stretch the run's segments cover, [{lo:g}, {hi:g}] m")
+    irr = scenario.irregularity
+    if isinstance(irr, Irregularity):
+        x_lo, x_hi = irr.x0, irr.x0 + irr.dx * (np.shape(irr.values)[-1] - 1)
+        if x_lo > lo + 1e-9 or x_hi < hi - 1e-9:
+            raise ValueError(f"irregularity: sampled over [{x_lo:g}, {x_hi:g}] m, but the run's "
+                             f"segments cover [{lo:g}, {hi:g}] m; sample it over that stretch")
+
+
+def _hop_scenario(scenario, offset, x_local, speed, acceleration):
+    irr = scenario.irregularity
+    return scenario.replace(settlement=_Shifted(scenario.settlement, offset),
+                            irregularity=None if irr is None else _Shifted(irr, offset),
+                            x0=x_local, speed=speed, acceleration=acceleration)
+
+
+@functools.partial(jax.jit, static_argnames=("modes",))
+def _start(scenario, *, modes):
+    return _Model(scenario, modes, DEFAULT_DT).initial_state()
+
+
+def _hand_over(tm, X, moved_slabs, P_r, P_b):
+    """The track part of ``X`` (rows: state, velocity, acceleration) on the next segment."""
+    r = [tm.split(x) for x in X]
+    rail = jnp.stack([x[0] for x in r]) @ P_r.T
+    slabs = jnp.stack([x[1] for x in r])
+    keep = jnp.arange(tm.n) < tm.n - moved_slabs  # slabs that stay on the segment
+    slabs = jnp.where(keep[None, :, None], jnp.roll(slabs, -moved_slabs, axis=1), 0.0)
+    base = jnp.stack([x[2] for x in r]) @ P_b.T
+    return jnp.concatenate([rail, slabs.reshape(len(X), -1), base], axis=1)
+
+
+@functools.partial(jax.jit, static_argnames=("modes", "dt", "hop_steps", "save_every"))
+def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, save_every):
+    offsets, moves, x_local, speed, acceleration = hops
+    first = _Model(_hop_scenario(scenario, offsets[0], x_local[0], speed[0], acceleration[0]),
+                   modes, dt)
+    S0, _ = first.track_at_rest()
+    A0 = first.accel(X0, jnp.zeros_like(X0), 0)[0]
+    nt = first.n_track
+    wheel_cols = slice(0, scenario.vehicle.n_wheels)
+
+    def hop(carry, xs):
+        X, V, A, S_old = carry
+        offset, move, x_l, v, a = xs
+        model = _Model(_hop_scenario(scenario, offset, x_l, v, a), modes, dt)
+        S_new, result = model.track_at_rest()
+        moved = shifts[move]
+        track = _hand_over(model.tm, (X[:nt] - S_old, V[:nt], A[:nt]), moved, P_r[move],
+                           P_b[move])
+        X = X.at[:nt].set(S_new + track[0])
+        V = V.at[:nt].set(track[1])
+        A = A.at[:nt].set(track[2])
+        (X, V, A), outs, _ = zhai_integrate(model.accel, lambda *_: {}, X, V, dt=dt,
+                                            n_blocks=hop_steps // save_every, block=save_every,
+                                            checkpoint=None, A_prev=A)
+        rows = outs[::save_every]
+        rows = rows.at[:, wheel_cols].add(offset)  # wheel positions in line coordinates
+        return (X, V, A, S_new), (rows, result)
+
+    _, (rows, results) = jax.lax.scan(hop, (X0, jnp.zeros_like(X0), A0, S0), hops)
+    rows = rows.reshape((-1, rows.shape[-1]))
+    series = _unpack_series(rows, scenario.vehicle)
+    series["carbody_acc_bogie"] = (series["carbody_acc"][..., None]
+                                   + scenario.vehicle.floor_arms()
+                                   * series["carbody_pitch_acc"][..., None])
+    return LineResult(t=dt * save_every * jnp.arange(rows.shape[0]), **series,
+                      segment_start=offsets + scenario.track.x_start, result=results,
+                      static_wheel_load=first.static_wheel_load, scenario=scenario, dt=dt,
+                      save_every=save_every)
+
+
+
+def line_reach(scenario, *, duration, dt=DEFAULT_DT, hop=DEFAULT_HOP, save_every=20,
+               behind=DEFAULT_BEHIND, ahead=DEFAULT_AHEAD):
+    """(lo, hi) m of line the run's segments cover: where its irregularity must be sampled."""
+    track = scenario.track
+    rear = -float(np.min(np.asarray(scenario.vehicle.wheel_offsets())))
+    plan = _schedule(track, rear, x0=float(scenario.x0), speed=float(scenario.speed),
+                     acceleration=float(scenario.acceleration), jerk=float(scenario.jerk),
+                     dt=float(dt), duration=float(duration), hop=float(hop),
+                     save_every=int(save_every), behind=float(behind), ahead=float(ahead))
+    return float(plan.offsets[0] + track.x_start), float(plan.offsets[-1] + track.x_end)
+
+
+def synthesize_line(settlement, *, speed, length, x0, key=None, rate=500.0, noise=0.0,
+                    irregularity=None, track=None, vehicle=None, modes=None, dt=DEFAULT_DT,
+                    contact=None, sensor_offset=0.0, acceleration=0.0,
+                    lead_in=DEFAULT_LEAD_IN, irregularity_key=None):
+    """A synthetic record over ``length`` m of line from one continuous line run.
+
+    ``x0`` (m) is the leading wheelset at the first sample and ``speed`` (m/s) its
+    speed there; ``acceleration`` (m/s^2, negative: braking) is constant over the
+    run, lead-in included. The run starts ``lead_in`` m earlier (rounded to whole
+    samples; the start from rest on an irregular rail is a transient that dies
+    out within it). ``irregularity`` (in line coordinates) must cover
+    ``line_reach`` of the run; or ``irregularity_key`` (a PRNG key) samples the
+    Chinese high-speed PSD (``sample_irregularity``) over exactly that. ``rate`` (Hz) must divide the step rate ``1/dt``;
+    noise as in ``inverse.synthesize`` (a fraction of the clean signal's RMS).
+    The record has positions (``position_m``: the leading wheelset).
+    """
+    from .contact import ExactContact
+    from .record import Record
+    from .scenario import Scenario
+    from .track import Track
+    from .vehicle import Vehicle
+
+    check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
+    check_range("length", length, 0.0, lo_open=True, unit="m")
+    check_range("noise", noise, 0.0, unit="(fraction of the signal RMS)")
+    check_range("lead_in", lead_in, 0.0, unit="m")
+    check_range("rate", rate, 0.0, lo_open=True, unit="Hz")
+    save_every = round(1.0 / (rate * dt))
+    if save_every < 1 or abs(save_every * rate * dt - 1.0) > 1e-9:
+        raise ValueError(f"rate: a line record is sampled every whole number of steps; "
+                         f"1/(rate dt) = {1.0 / (rate * dt):g} with dt = {dt:g} s; choose "
+                         "rate = 1/(k dt)")
+    acc = float(acceleration)
+    disc = speed**2 + 2.0 * acc * length
+    if disc <= 0.0:
+        raise ValueError(f"acceleration = {acc:g} m/s^2: the train would stop within the "
+                         f"{length:g} m of the record")
+    t_rec = length / speed if acc == 0.0 else (math.sqrt(disc) - speed) / acc
+    n_lead = int(round(lead_in / speed * rate))
+    t_lead = n_lead / rate
+    v_start = speed - acc * t_lead
+    if v_start <= 0.0:
+        raise ValueError(f"lead_in: with acceleration {acc:g} m/s^2 the train would have to "
+                         f"start from rest or reverse {lead_in:g} m before x0")
+    n = int(math.floor(t_rec * rate + 1e-9)) + 1
+    scenario = Scenario(track=Track() if track is None else track,
+                        vehicle=Vehicle() if vehicle is None else vehicle,
+                        settlement=settlement, speed=v_start,
+                        contact=ExactContact() if contact is None else contact,
+                        irregularity=irregularity,
+                        x0=x0 - _travel(v_start, acc, 0.0, t_lead), acceleration=acc)
+    duration = (n_lead + n) / rate
+    if irregularity_key is not None:
+        if irregularity is not None:
+            raise ValueError("give irregularity or irregularity_key, not both")
+        lo, hi = line_reach(scenario, duration=duration, dt=dt, save_every=save_every)
+        scenario = scenario.replace(irregularity=sample_irregularity(irregularity_key, lo, hi))
+    r = simulate_line(scenario, duration=duration, modes=modes, dt=dt, save_every=save_every)
+    clean = np.asarray(r.carbody_acc + sensor_offset * r.carbody_pitch_acc)[n_lead:n_lead + n]
+    if noise > 0.0:
+        if key is None:
+            raise ValueError("noise > 0 needs a PRNG key (key=jax.random.PRNGKey(seed))")
+        sigma = noise * float(np.sqrt(np.mean(clean**2)))
+        clean = clean + sigma * np.asarray(jax.random.normal(key, (n,), dtype=clean.dtype))
+    t = np.arange(n) / rate
+    return Record(time=t, acc=clean, position=x0 + _travel(speed, acc, 0.0, t),
+                  source="synthetic line record")

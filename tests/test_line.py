@@ -1,0 +1,69 @@
+"""A line run on a moving track segment against one long track, and its hand-over's parts."""
+
+import jax
+import numpy as np
+import pytest
+
+import jaxtrack as jt
+from jaxtrack.line import _sine_shift, simulate_line
+
+LONG = jt.Track(n_slabs=80)  # 400 m: holds every segment the line run below lays
+
+
+def test_sine_shift_is_the_projection_of_the_moved_modes():
+    """The closed form against quadrature of sin(j pi s/L) sin(k pi (s+d)/L) over [0, L-d]."""
+    L, d, n = 150.0, 20.0, 12
+    s = np.linspace(0.0, L - d, 400001)
+    j = np.arange(1, n + 1)
+    moved = np.sin(np.pi * j[:, None] * (s[None, :] + d) / L)
+    here = np.sin(np.pi * j[:, None] * s[None, :] / L)
+    w = np.full(s.size, s[1] - s[0])  # trapezoid weights
+    w[[0, -1]] *= 0.5
+    quad = 2.0 / L * (here * w) @ moved.T
+    np.testing.assert_allclose(_sine_shift(n, L, d), quad, atol=1e-10)
+    np.testing.assert_array_equal(_sine_shift(n, L, 0.0), np.eye(n))
+
+
+@pytest.mark.slow
+def test_a_line_run_on_a_moving_segment_is_the_run_on_one_long_track():
+    """2.5 s over 210 m of irregular line, braking, a 10 mm settlement met after four hops:
+    the 150 m segment, re-laid ten times, against one 400 m track (640 rail modes: the
+    same modal density). The car-body acceleration is what the scan reads: within 1e-3 of
+    its RMS (measured 4e-4). Each hand-over projects the rail's deflection under the wheels,
+    whose sine series is truncated at the rail's shortest modal wavelength, onto a series
+    moved by the hop: a jolt in the wheel force of 0.1-0.3 % of the static wheel load
+    (measured up to 195 N at constant speed), within 0.6 %. A hand-over that lost the
+    track's state (no projection) would be off by the whole deflection basin."""
+    settlement = jt.CosineSettlement(0.010, 10.0, 152.5)
+    irr = jt.sample_irregularity(jax.random.PRNGKey(1), LONG.x_start, LONG.x_end)
+    scn = jt.Scenario(settlement=settlement, irregularity=irr, x0=55.0, acceleration=-0.25)
+    line = simulate_line(scn, duration=2.5)
+    assert np.all(np.asarray(line.result) == jt.RESULTS.successful)
+    starts = np.asarray(line.segment_start)
+    assert starts.size == 10 and np.all(np.diff(starts) > 0)
+    ref = jt.simulate(scn.replace(track=LONG), duration=2.5)
+    n = line.t.size
+    every = line.save_every
+    np.testing.assert_allclose(np.asarray(line.t), np.asarray(ref.t)[::every][:n], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(line.wheel_x), np.asarray(ref.wheel_x)[::every][:n],
+                               atol=1e-9)
+    a, a_ref = np.asarray(line.carbody_acc), np.asarray(ref.carbody_acc)[::every][:n]
+    assert np.max(np.abs(a - a_ref)) < 1e-3 * np.sqrt(np.mean(a_ref**2))
+    f, f_ref = np.asarray(line.wheel_force), np.asarray(ref.wheel_force)[::every][:n]
+    assert np.max(np.abs(f - f_ref)) < 0.006 * float(ref.static_wheel_load)
+    # the settlement was met: the wheel force swings by kilonewtons over it
+    assert np.ptp(f_ref) > 20e3
+
+
+def test_line_run_refusals_name_the_parameter():
+    scn = jt.Scenario(x0=55.0)
+    with pytest.raises(ValueError, match="acceleration: the train would stop"):
+        simulate_line(scn.replace(acceleration=-40.0), duration=2.5)
+    with pytest.raises(ValueError, match="hop must be <="):
+        simulate_line(scn, duration=1.0, hop=1.0)
+    irr = jt.sample_irregularity(jax.random.PRNGKey(0), 0.0, 200.0)
+    with pytest.raises(ValueError, match="irregularity: sampled over"):
+        simulate_line(scn.replace(irregularity=irr), duration=2.0)
+    far = jt.CosineSettlement(0.01, 10.0, 900.0)
+    with pytest.raises(ValueError, match="settlement section"):
+        simulate_line(scn.replace(settlement=far), duration=1.0)
