@@ -422,7 +422,7 @@ def _stack(arrays):
 def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
         screen="coarse", adam_steps=DEFAULT_ADAM_STEPS, adam_lr=0.05,
         max_iter=DEFAULT_MAX_ITER, gtol=1e-6, ftol=1e-5, patience=3,
-        gls_rounds=DEFAULT_GLS_ROUNDS, lm_steps=DEFAULT_LM_STEPS,
+        gls_rounds=DEFAULT_GLS_ROUNDS, lm_steps=DEFAULT_LM_STEPS, max_rejections=None,
         progress=print) -> FitResult:
     """Fit ``profile``'s parameters to ``exp``'s record; see the module docstring.
 
@@ -444,7 +444,10 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
     stops when the gradient's largest component (with respect to the
     unconstrained parameters) is below ``gtol``, or (LM) the Gauss-Newton
     model predicts a decrease below ``ftol`` relative, or (L-BFGS) the loss has
-    changed by less than ``ftol`` (relative) ``patience`` iterations running;
+    changed by less than ``ftol`` (relative) ``patience`` iterations running, or (LM,
+    when ``max_rejections`` is given) after that many rejected steps running, which
+    counts as converged when the remaining predicted decrease is under half a unit of
+    chi^2 (the optimum known to within a standard deviation);
     ``converged`` is False when ``max_iter`` iterations pass first. The default
     ftol is a change of 1e-5 n in chi^2 = n loss / (residual variance / P):
     under 0.1 for records of up to 10 000 samples, far inside the noise.
@@ -478,7 +481,7 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
     white, theta, at_theta = _fit_white(passes, profile, start=start, grid=grid, method=method,
                                  screen=screen, adam_steps=adam_steps, adam_lr=adam_lr,
                                  max_iter=max_iter, gtol=gtol, ftol=ftol, patience=patience,
-                                 progress=progress)
+                                 max_rejections=max_rejections, progress=progress)
     if white_noise:
         return white
     models = [noise_model_for(e) if isinstance(nm, str) else nm for e, nm in zip(passes, given)]
@@ -500,7 +503,8 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
         lm = _levenberg_marquardt(
             theta, data, key, weigh=[_whitener(m) for m in models],
             kappa=_prior_weight(passes, [m.mean_variance for m in models]), max_steps=lm_steps,
-            gtol=0.0, ftol=ftol, say=say, phase="gls", history=history, at_theta=at_theta)
+            gtol=0.0, ftol=ftol, say=say, phase="gls", history=history, at_theta=at_theta,
+            max_rejections=max_rejections, rough_tol=lambda phi: 0.5)  # it is chi^2 / 2
         theta, residuals, at_theta = lm.theta, lm.residuals, lm.at_theta
         say(f"  GLS: objective {lm.trace[0]:.6g} -> {lm.trace[-1]:.6g} in {lm.steps} LM "
             f"steps ({lm.reason}): {profile.describe(profile.to_physical(theta))}")
@@ -595,7 +599,8 @@ class _LMResult:
 
 
 def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, ftol, say,
-                         phase, history, damping=1e-3, at_theta=None) -> _LMResult:
+                         phase, history, damping=1e-3, at_theta=None,
+                         max_rejections=None, rough_tol=None) -> _LMResult:
     """Minimise 0.5 sum_i |weigh_i(r_i(theta))|^2 + kappa penalty(theta), convergence-
     controlled: the Gauss-Newton system is solved here (numpy, n_params^2), one
     ``_jacobian`` evaluation per step. It stops when the largest gradient component is
@@ -603,7 +608,13 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
     ``ftol`` relative (the optimum at Gauss-Newton's quadratic accuracy), after
     ``max_steps`` steps, or when no damping makes a step that lowers the objective.
     Marquardt's diagonal damping is raised (x4) after a rejected step and lowered (/3)
-    after an accepted one. ``at_theta``: ``_jacobian``'s output at ``theta`` if known (an
+    after an accepted one. ``max_rejections`` rejected steps running (if given) stop it: the
+    objective is rough on the scale of the steps (seen in scan windows at the paper's
+    resolution: GLS trials rejected while the predicted decrease stayed above ``ftol``;
+    each trial is a Jacobian); that counts as converged when the
+    undamped step's predicted decrease is at most ``rough_tol(phi)``: the objective's
+    change that is chi^2 / 2 = 0.5, an optimum known to within a standard deviation
+    (None: never). ``at_theta``: ``_jacobian``'s output at ``theta`` if known (an
     earlier stage ended there: its ``_LMResult.at_theta``), which saves one evaluation."""
     profile = key.value
 
@@ -622,7 +633,7 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
     phi, g, H, raw = evaluate(theta, at_theta)
     if not math.isfinite(phi):
         raise FloatingPointError(f"the {phase} objective is non-finite at the start")
-    lam, trace, steps = damping, [phi], 0
+    lam, trace, steps, rejected = damping, [phi], 0, 0
     converged, reason = False, f"{max_steps} steps reached"
     while True:
         gmax = float(np.max(np.abs(g)))
@@ -648,8 +659,15 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
             phi, g, H, raw = trial
             trace.append(phi)
             lam /= 3.0
+            rejected = 0
         else:
             lam *= 4.0
+            rejected += 1
+            if max_rejections is not None and rejected >= max_rejections:
+                converged = rough_tol is not None and 0.0 <= pred <= rough_tol(phi)
+                reason = (f"{rejected} damped steps running did not lower the objective "
+                          f"(predicted decrease {pred:.3g})")
+                break
             if lam > 1e12:
                 reason = "no step lowers the objective"
                 break
@@ -744,7 +762,7 @@ def _screening(passes, data, screen):
 
 
 def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam_lr, max_iter,
-               gtol, ftol, patience, progress) -> tuple:
+               gtol, ftol, patience, progress, max_rejections=None) -> tuple:
     """The least-squares stage (multi-start, then LM or Adam + L-BFGS): ``fit(noise="white")``'s
     result, its unconstrained optimum (an optimum on a bound has no finite inverse of its
     physical parameters) and ``_jacobian``'s output there (None after L-BFGS)."""
@@ -793,9 +811,13 @@ def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam
 
     history = []
     if method == "lm":
+        n_samples = sum(e.record.n for e in passes)
         lm = _levenberg_marquardt(theta0, data, key, weigh=_white_weight(passes), kappa=1.0,
                                   max_steps=max_iter, gtol=gtol, ftol=ftol, say=say, phase="lm",
-                                  history=history, damping=START_DAMPING)
+                                  history=history, damping=START_DAMPING,
+                                  max_rejections=max_rejections,
+                                  # the loss at its optimum is the noise's: chi^2 / 2 = N / 2
+                                  rough_tol=lambda phi: phi / n_samples)
         theta, converged, reason, it = lm.theta, lm.converged, lm.reason, lm.steps
         at_theta = lm.at_theta
         rs = lm.residuals

@@ -86,7 +86,8 @@ class LineResult:
     max_fastener_force: jnp.ndarray  # (nt,) N
     max_subgrade_force: jnp.ndarray  # (nt,) N
     segment_start: jnp.ndarray  # (n_hops,) m, line coordinate of each hop's segment start
-    result: jnp.ndarray  # (n_hops,) RESULTS code of each hop's static contact iteration
+    result: jnp.ndarray  # (n_hops,) RESULTS code of each hop's static contact iteration (the
+    #                      first hop's also that of the vehicle's initial equilibrium)
     static_wheel_load: jnp.ndarray  # N
     scenario: object
     dt: float = static(DEFAULT_DT)
@@ -101,7 +102,7 @@ class _Schedule:
     hop_steps: int
     offsets: np.ndarray  # (n_hops,) m the segment is laid further on than scenario.track
     moves: np.ndarray  # (n_hops,) index into shifts: the hop's move from the previous segment
-    shifts: tuple  # distinct moves, whole slabs (the first is 0: the first hop)
+    shifts: tuple  # distinct moves, whole slabs (0 among them: the first hop's)
     x_local: np.ndarray  # (n_hops,) m, the leading wheelset on its segment at the hop start
     speed: np.ndarray  # (n_hops,) m/s at the hop start
     acceleration: np.ndarray  # (n_hops,) m/s^2 at the hop start
@@ -141,8 +142,8 @@ def _schedule(track, rear, *, x0, speed, acceleration, jerk, dt, duration, hop, 
             f"{max(room, 0.0) / (travel / (hop_steps * dt)):.3g} s, or lay a longer segment")
     moves_m = np.diff(offsets, prepend=offsets[0])
     slabs = np.rint(moves_m / period).astype(int)
-    shifts, moves = np.unique(np.concatenate([[0], slabs]), return_inverse=True)
-    return _Schedule(n_hops, hop_steps, offsets, moves[1:], tuple(int(s) for s in shifts),
+    shifts, moves = np.unique(slabs, return_inverse=True)  # slabs[0] = 0: the first hop
+    return _Schedule(n_hops, hop_steps, offsets, moves, tuple(int(s) for s in shifts),
                      lead[:-1] - offsets, v[:-1],
                      acceleration + jerk * t[:-1])
 
@@ -179,6 +180,10 @@ def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_
     saved every ``save_every`` steps (20: 500 Hz at the default step).
     Kinematics, ``dt`` and the layout must be concrete.
     """
+    if not jax.config.jax_enable_x64:
+        # line coordinates of kilometres in float32 lose centimetres (6 cm at 1000 km)
+        raise ValueError("simulate_line needs float64: call jax.config.update("
+                         "'jax_enable_x64', True) first")
     track, vehicle = scenario.track, scenario.vehicle
     modes = track.default_modes() if modes is None else modes
     concrete = [_concrete(v) for v in (scenario.x0, scenario.speed, scenario.acceleration,
@@ -196,7 +201,7 @@ def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     first = _hop_scenario(scenario, plan.offsets[0], plan.x_local[0], plan.speed[0],
                           plan.acceleration[0])
-    X0, _ = _start(first, modes=modes)
+    X0, start_result = _start(first, modes=modes)
     check_time_step(first, modes=modes, dt=float(dt), X0=X0)
     L = float(track.length)
     tm_counts = (modes.rail, modes.base)
@@ -204,9 +209,10 @@ def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_
     P_b = np.stack([_sine_shift(tm_counts[1], L, s * track.slab_period) for s in plan.shifts])
     hops = (jnp.asarray(plan.offsets), jnp.asarray(plan.moves), jnp.asarray(plan.x_local),
             jnp.asarray(plan.speed), jnp.asarray(plan.acceleration))
-    return _run_line(scenario, X0, hops, jnp.asarray(P_r), jnp.asarray(P_b),
-                     jnp.asarray(plan.shifts), modes=modes, dt=float(dt),
-                     hop_steps=plan.hop_steps, save_every=int(save_every))
+    out = _run_line(scenario, X0, hops, jnp.asarray(P_r), jnp.asarray(P_b),
+                    jnp.asarray(plan.shifts), modes=modes, dt=float(dt),
+                    hop_steps=plan.hop_steps, save_every=int(save_every))
+    return dataclasses.replace(out, result=out.result.at[0].max(start_result))
 
 
 def _check_reach(scenario, reach):

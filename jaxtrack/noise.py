@@ -40,7 +40,8 @@ import numpy as np
 from ._pytree import check_range
 from .irregularity import chinese_hsr_psd
 
-__all__ = ["NoiseModel", "carbody_transfer", "irregularity_response_psd",
+__all__ = ["NoiseModel", "carbody_transfer", "transfer_function", "irregularity_response_psd",
+           "ml_levels",
            "DEFAULT_IRREGULARITY_WAVELENGTHS", "MAX_LEVEL_STD", "noise_model_for"]
 
 # the band of sample_irregularity: what a synthetic record's irregularity holds
@@ -62,6 +63,12 @@ def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0):
     the noise model). One eigen-decomposition of the first-order system, then
     a modal sum per frequency. Single-car vehicles only.
     """
+    return transfer_function(scenario, modes=modes, sensor_offset=sensor_offset)(freqs)
+
+
+def transfer_function(scenario, *, modes=None, sensor_offset=0.0):
+    """``carbody_transfer`` as a function of the frequencies (Hz), the eigen-decomposition
+    done once: the model is linearised standing, so it serves every speed."""
     from .dynamics import _initial_state, _linearised
 
     vehicle = scenario.vehicle
@@ -82,25 +89,32 @@ def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0):
     c[n_track + int(vehicle.carbody_dofs[0])] = 1.0
     c[n_track + int(vehicle.pitch_dofs[0])] = float(sensor_offset)
     row = c @ Psi[:n]  # displacement of the sensor point in each mode
-    w = 2.0 * np.pi * np.asarray(freqs, float)
-    # displacement per unit input, then x 2 pi i f twice for the acceleration
-    Hx = (row[None, :] / (1j * w[:, None] - lam[None, :])) @ G
-    return -(w**2)[:, None] * Hx
+
+    def H(freqs):
+        w = 2.0 * np.pi * np.asarray(freqs, float)
+        # displacement per unit input, then x 2 pi i f twice for the acceleration
+        Hx = (row[None, :] / (1j * w[:, None] - lam[None, :])) @ G
+        return -(w**2)[:, None] * Hx
+
+    return H
 
 
 def irregularity_response_psd(scenario, *, modes=None, sensor_offset=0.0,
                               wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
-                              n_freq=DEFAULT_N_FREQ):
+                              n_freq=DEFAULT_N_FREQ, transfer=None):
     """``(f, df, S)``: one-sided PSD ``S`` ((m/s^2)^2/Hz) of the car-body acceleration at
     the sensor under the Chinese high-speed irregularity, at ``n_freq`` frequencies ``f``
-    (Hz) spaced ``df`` over the band the ``wavelengths`` (m) make at the scenario's speed."""
+    (Hz) spaced ``df`` over the band the ``wavelengths`` (m) make at the scenario's speed.
+    ``transfer``: the scenario's ``transfer_function`` when already made (another speed)."""
     lo, hi = (float(v) for v in wavelengths)
     check_range("wavelengths[0]", lo, 0.0, lo_open=True, unit="m")
     check_range("wavelengths[1]", hi, lo, lo_open=True, unit="m")
     v = float(scenario.speed)
     df = (v / lo - v / hi) / n_freq
     f = v / hi + df * (np.arange(n_freq) + 0.5)
-    H = carbody_transfer(scenario, f, modes=modes, sensor_offset=sensor_offset)
+    if transfer is None:
+        transfer = transfer_function(scenario, modes=modes, sensor_offset=sensor_offset)
+    H = transfer(f)
     tau = -np.asarray(scenario.vehicle.wheel_offsets(), float) / v
     total = np.sum(H * np.exp(-2j * np.pi * f[:, None] * tau[None, :]), axis=1)
     S_t = 1e-6 * chinese_hsr_psd(f / v) / v  # mm^2/(1/m) -> m^2/Hz
@@ -174,41 +188,14 @@ class NoiseModel:
         return 0.5 * float(np.sum(c2 / var + np.log(2 * np.pi * var)))
 
     def estimate(self, r, *, floor=1e-9) -> NoiseModel:
-        """The hyperparameters that maximise the likelihood of residual ``r`` (m/s^2).
-
-        With the share phi of the irregularity in the mean variance T, each
-        variance is T g_k(phi), g_k = phi lam_k / mean(lam) + 1 - phi, and T has
-        the closed form mean(c_k^2 / g_k) (c = U^T r); phi is found on a grid over
-        [0, 1 - ``floor``] refined by golden section. phi at its upper end means no
-        sensor noise is detectable; at 0, no irregularity response.
-        """
+        """The hyperparameters that maximise the likelihood of residual ``r`` (m/s^2)
+        (``ml_levels``); refused when the record cannot tell the irregularity level."""
         r = np.asarray(r, float)
         if r.shape != (self.n,) or not np.all(np.isfinite(r)):
             raise ValueError(f"residual must be {self.n} finite values; got shape {r.shape}")
-        c2 = (self.eigvecs.T @ r) ** 2
-        lam = self.eigvals / max(float(np.mean(self.eigvals)), 1e-300)
-
-        def profile(phi):
-            g = phi[..., None] * lam + (1.0 - phi[..., None])
-            T = np.mean(c2 / g, axis=-1)
-            return 0.5 * (self.n * np.log(T) + np.sum(np.log(g), axis=-1)), T
-
-        grid = np.concatenate([np.linspace(0.0, 0.99, 100), 1.0 - np.geomspace(1e-2, floor, 60)])
-        nll, _ = profile(grid)
-        k = int(np.argmin(nll))
-        a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-        gr = 0.5 * (math.sqrt(5.0) - 1.0)
-        for _ in range(60):
-            x1, x2 = b - gr * (b - a), a + gr * (b - a)
-            if profile(np.array(x1))[0] <= profile(np.array(x2))[0]:
-                b = x2
-            else:
-                a = x1
-        phi = 0.5 * (a + b)
-        _, T = profile(np.array(phi))
-        scale = float(T * phi / max(float(np.mean(self.eigvals)), 1e-300))
+        scale, sensor_var = ml_levels((self.eigvecs.T @ r) ** 2, self.eigvals, floor=floor)
         est = dataclasses.replace(self, irregularity_scale=scale,
-                                  sensor_std=float(np.sqrt(T * (1.0 - phi))))
+                                  sensor_std=float(np.sqrt(sensor_var)))
         sd, bound = est.level_std()[0], MAX_LEVEL_STD * max(scale, 1.0)
         if not sd <= bound:
             raise ValueError(
@@ -248,6 +235,46 @@ class NoiseModel:
                 "irregularity_response_rms_m_s2": math.sqrt(
                     max(self.irregularity_scale * float(np.mean(self.eigvals)), 0.0)),
                 **self.info}
+
+
+def ml_levels(c2, eigvals, *, counts=None, floor=1e-9):
+    """``(irregularity_scale, sensor_variance)`` maximising the likelihood of residual
+    coordinates ``c2 = (U^T r)^2`` along eigenvectors of ``R`` with eigenvalues ``eigvals``
+    (any shape, the two alike). With ``counts`` (same shape), ``c2[k]`` is a sum of
+    ``counts[k]`` squared coordinates that share the eigenvalue ``eigvals[k]``: many
+    windows pooled in the memory of one.
+
+    With the share phi of the irregularity in the mean variance T, each variance is
+    T g_k(phi), g_k = phi lam_k / mean(lam) + 1 - phi, and T has the closed form
+    mean(c_k^2 / g_k); phi is found on a grid over [0, 1 - ``floor``] refined by golden
+    section. phi at its upper end means no sensor noise is detectable; at 0, no
+    irregularity response.
+    """
+    c2 = np.ravel(np.asarray(c2, float))
+    mean_lam = max(float(np.mean(eigvals)), 1e-300)
+    lam = np.ravel(np.asarray(eigvals, float)) / mean_lam
+    w = np.ones_like(c2) if counts is None else np.ravel(np.asarray(counts, float))
+    n = float(np.sum(w))
+
+    def profile(phi):
+        g = phi[..., None] * lam + (1.0 - phi[..., None])
+        T = np.sum(c2 / g, axis=-1) / n
+        return 0.5 * (n * np.log(T) + np.sum(w * np.log(g), axis=-1)), T
+
+    grid = np.concatenate([np.linspace(0.0, 0.99, 100), 1.0 - np.geomspace(1e-2, floor, 60)])
+    nll, _ = profile(grid)
+    k = int(np.argmin(nll))
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    gr = 0.5 * (math.sqrt(5.0) - 1.0)
+    for _ in range(60):
+        x1, x2 = b - gr * (b - a), a + gr * (b - a)
+        if profile(np.array(x1))[0] <= profile(np.array(x2))[0]:
+            b = x2
+        else:
+            a = x1
+    phi = 0.5 * (a + b)
+    _, T = profile(np.array(phi))
+    return float(T * phi / mean_lam), float(T * (1.0 - phi))
 
 
 def noise_model_for(exp, *, wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,

@@ -60,6 +60,9 @@ ACC_LIMIT_METRIC = "max_carbody_acc_bogie"
 DEFAULT_LIMITS = {"max_unloading_rate": 0.6, ACC_LIMIT_METRIC: 1.3}
 
 
+DEFAULT_MEMORY_BUDGET = 2.0e9  # bytes a batch of runs may hold at once
+
+
 @dataclasses.dataclass(frozen=True)
 class SweepResult:
     """Metrics (SI) on the grid: each array has shape (n_speed, n_wavelength, n_amplitude)."""
@@ -97,7 +100,7 @@ def sweep(
     dt: float = DEFAULT_DT,
     modes: ModeCounts | None = None,
     chunk_size: int | None = None,
-    memory_budget: float = 2.0e9,
+    memory_budget: float = DEFAULT_MEMORY_BUDGET,
     progress: Callable[[str], None] | None = print,
 ) -> SweepResult:
     """Run every (speed, wavelength, amplitude) case (SI: m, m, m/s).
@@ -207,7 +210,11 @@ def _bytes_per_case(track, modes, duration, dt):
     return 2 * 8 * floats
 
 
-def _run_batched(params, static, cases, chunk_size, memory_budget, progress):
+def _run_batched(params, static, cases, chunk_size, memory_budget, progress, *, batch=None,
+                 label="sweep"):
+    """``batch(cases, *params, mesh=, **static)`` over ``cases`` in chunks sized to the memory
+    budget, each chunk's batch axis sharded over every device (and process)."""
+    batch = _batch if batch is None else batch
     devices = np.asarray(jax.devices())
     mesh = Mesh(devices, ("batch",))
     sharding = NamedSharding(mesh, PartitionSpec("batch"))
@@ -232,7 +239,7 @@ def _run_batched(params, static, cases, chunk_size, memory_budget, progress):
             x = jax.make_array_from_callback(padded.shape, sharding, lambda i, a=padded: a[i])
         else:
             x = jax.device_put(padded, sharding)
-        y = _batch(x, *params, mesh=mesh, **static)
+        y = batch(x, *params, mesh=mesh, **static)
         if jax.process_count() > 1:
             from jax.experimental import multihost_utils
 
@@ -242,7 +249,7 @@ def _run_batched(params, static, cases, chunk_size, memory_budget, progress):
             done = start + len(block)
             rate = done / (time.perf_counter() - t0)
             left = (len(cases) - done) / rate
-            progress(f"sweep: {done}/{len(cases)} cases, {rate:.2f} cases/s, "
+            progress(f"{label}: {done}/{len(cases)} cases, {rate:.2f} cases/s, "
                      f"{left:.0f} s left")
     return np.concatenate(out), time.perf_counter() - t0
 

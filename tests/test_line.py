@@ -67,3 +67,16 @@ def test_line_run_refusals_name_the_parameter():
     far = jt.CosineSettlement(0.01, 10.0, 900.0)
     with pytest.raises(ValueError, match="settlement section"):
         simulate_line(scn.replace(settlement=far), duration=1.0)
+
+
+def test_line_runs_refuse_float32():
+    """Line coordinates of kilometres need float64; the library does not switch it on."""
+    import subprocess
+    import sys
+
+    code = ("import jaxtrack as jt\nfrom jaxtrack.line import simulate_line\n"
+            "try:\n    simulate_line(jt.Scenario(x0=55.0), duration=0.5)\n"
+            "except ValueError as e:\n    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert "needs float64" in out.stdout, out.stderr
