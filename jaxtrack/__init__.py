@@ -7,10 +7,12 @@ from .dynamics import DynamicResult, check_time_step, simulate
 from .fixed_point import RESULTS
 from .inverse import Experiment, FitResult, fit, synthesize
 from .irregularity import Irregularity, IrregularitySum, sample_irregularity
+from .line import LineResult, simulate_line, synthesize_line
 from .modal import ModeCounts
 from .noise import NoiseModel
 from .profiles import CosineProfile, FreeProfile
 from .record import Record, read_record, write_record
+from .scan import ScanResult, scan
 from .scenario import Scenario
 from .settlement import (
     CosineSettlement,
@@ -38,6 +40,11 @@ __all__ = [
     "read_record",
     "synthesize",
     "write_record",
+    "LineResult",
+    "ScanResult",
+    "scan",
+    "simulate_line",
+    "synthesize_line",
     "DynamicResult",
     "Hertz",
     "Irregularity",

@@ -18,6 +18,7 @@ from .dynamics import DEFAULT_SPEED, DEFAULT_X0
 from .inverse import DEFAULT_ADAM_STEPS, DEFAULT_MAX_ITER, DEFAULT_RATE, NOISE_MODELS
 from .profiles import DEFAULT_NODE_SPACING, DEFAULT_SMOOTHNESS, DEFAULT_WAVELENGTH_RANGE
 from .resolution import RESOLUTIONS
+from .scan import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE, SCAN_SLABS
 from .settlement import CosineSettlement
 from .track import Track
 
@@ -362,12 +363,12 @@ def _cmd_sweep(args) -> int:
                              f"{' ...' if len(bad) > 5 else ''})", codes)] if bad else [])
 
 
-def _add_model_args(p):
+def _add_model_args(p, slabs=None):
     p.add_argument("--resolution", choices=tuple(RESOLUTIONS), default="paper",
                    help="model resolution: paper (dt 1e-4 s, rail modes to 1.25 m) or coarse "
                         "(dt 2e-4 s, rail modes to 2.5 m; ~2%% off in car-body acceleration, "
                         "2.5x faster)")
-    default = Track()
+    default = Track() if slabs is None else Track(n_slabs=slabs)
     p.add_argument("--track-slabs", type=int, default=default.n_slabs,
                    help=f"track length in slabs of {default.slab_period:g} m, from x = "
                         f"{default.x_start:g} m (default {default.n_slabs}: {default.length:g} m)")
@@ -403,9 +404,8 @@ def _floats(spec, option):
 def _cmd_synth(args) -> int:
     import jax
 
-    from . import CosineSettlement, SettlementSum, sample_irregularity
+    from . import CosineSettlement, SettlementSum
     from .contact import contact_law
-    from .inverse import synthesize
     from .record import write_record
 
     amps = _floats(args.amplitude_mm, "--amplitude-mm")
@@ -418,25 +418,55 @@ def _cmd_synth(args) -> int:
     settlement = parts[0] if len(parts) == 1 else SettlementSum(parts)
     track, modes, dt = _model(args)
     key_irr, key_noise = jax.random.split(jax.random.PRNGKey(args.seed))
-    irregularity = None
-    if args.irregularity == "chinese-hsr":
-        irregularity = sample_irregularity(key_irr, track.x_start, track.x_end)
-    record = synthesize(settlement, speed=args.speed_kmh / KMH, key=key_noise, x0=args.x0_m,
-                        duration=args.duration_s, rate=args.rate_hz, noise=args.noise,
-                        irregularity=irregularity, track=track, vehicle=_vehicle(args),
-                        modes=modes, dt=dt, contact=contact_law(args.contact, args.smooth_width_mm * 1e-3),
-                        sensor_offset=args.sensor_offset_m, with_position=not args.no_position,
-                        acceleration=-args.braking_m_s2)
+    contact = contact_law(args.contact, args.smooth_width_mm * 1e-3)
+    if args.line_m is not None:
+        record = _synth_line(args, settlement, track, modes, dt, contact, key_irr, key_noise)
+        parts_note = f"over {args.line_m:g} m of line (a track segment moving with the train)"
+    else:
+        record = _synth_section(args, settlement, track, modes, dt, contact, key_irr, key_noise)
+        parts_note = "on the track"
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_record(out, record)
     braking = f" braking at {args.braking_m_s2:g} m/s^2," if args.braking_m_s2 else ""
-    print(f"synthetic record: {len(parts)} cosine(s), {args.speed_kmh:g} km/h at x0,{braking} noise "
-          f"{args.noise:g} x RMS, irregularity {args.irregularity}, {record.n} samples at "
-          f"{args.rate_hz:g} Hz over {record.elapsed[-1]:.3f} s; peak |acc| "
-          f"{np.abs(record.acc).max():.4g} m/s^2")
+    print(f"synthetic record: {len(parts)} cosine(s) {parts_note}, {args.speed_kmh:g} km/h at "
+          f"x0,{braking} noise {args.noise:g} x RMS, irregularity {args.irregularity}, "
+          f"{record.n} samples at {args.rate_hz:g} Hz over {record.elapsed[-1]:.3f} s; peak "
+          f"|acc| {np.abs(record.acc).max():.4g} m/s^2")
     print(f"wrote {out}")
     return 0
+
+
+def _synth_line(args, settlement, track, modes, dt, contact, key_irr, key_noise):
+    import dataclasses
+
+    from .line import synthesize_line
+
+    if args.duration_s is not None:
+        raise ValueError("--duration-s and --line-m exclude each other: a line record lasts "
+                         "until the leading wheelset has run --line-m")
+    record = synthesize_line(
+        settlement, speed=args.speed_kmh / KMH, length=args.line_m, x0=args.x0_m,
+        key=key_noise, rate=args.rate_hz, noise=args.noise, track=track, vehicle=_vehicle(args),
+        modes=modes, dt=dt, contact=contact, sensor_offset=args.sensor_offset_m,
+        acceleration=-args.braking_m_s2,
+        irregularity_key=key_irr if args.irregularity == "chinese-hsr" else None)
+    return dataclasses.replace(record, position=None) if args.no_position else record
+
+
+def _synth_section(args, settlement, track, modes, dt, contact, key_irr, key_noise):
+    from . import sample_irregularity
+    from .inverse import synthesize
+
+    irregularity = None
+    if args.irregularity == "chinese-hsr":
+        irregularity = sample_irregularity(key_irr, track.x_start, track.x_end)
+    return synthesize(settlement, speed=args.speed_kmh / KMH, key=key_noise, x0=args.x0_m,
+                      duration=args.duration_s, rate=args.rate_hz, noise=args.noise,
+                      irregularity=irregularity, track=track, vehicle=_vehicle(args),
+                      modes=modes, dt=dt, contact=contact,
+                      sensor_offset=args.sensor_offset_m, with_position=not args.no_position,
+                      acceleration=-args.braking_m_s2)
 
 
 def _parse_profile(spec):
@@ -548,6 +578,41 @@ def _cmd_fit(args) -> int:
     return 0
 
 
+def _cmd_scan(args) -> int:
+    import jax
+
+    from .contact import SmoothContact
+    from .record import read_record
+    from .scan import scan
+    from .summary import write_scan
+
+    track, modes, dt = _model(args)
+    record = read_record(args.record)
+    print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s"
+          + ("" if record.position is None else
+             f", {record.position[0]:.6g} to {record.position[-1]:.6g} m"))
+    result = scan(record, vehicle=_vehicle(args), track=track, modes=modes, dt=dt,
+                  contact=SmoothContact(1e-3 * args.smooth_width_mm),
+                  sensor_offset=args.sensor_offset_m,
+                  false_alarm_rate=args.false_alarm_per_km, calibration_km=args.calibration_km,
+                  profile=args.profile, key=jax.random.PRNGKey(args.seed))
+    write_scan(args.out, result, record, resolution=args.resolution, vehicle=args.vehicle)
+    km = result.info["length_km"]
+    seconds = result.info["seconds"]["total"]
+    print(f"{len(result.detections)} settlement(s) over {km:.3g} km (threshold: likelihood "
+          f"ratio {result.threshold:.4g}, {result.false_alarm_rate:g} false alarms per km); "
+          f"{seconds:.0f} s, {km / seconds * 60.0:.3g} km per minute")
+    for row in result.detections:
+        sd = {c: "" if row.get(c) is None else f" +- {row[c]:.2g}"
+              for c in ("centre_m_std", "amplitude_mm_std", "wavelength_m_std")}
+        print(f"  {row['centre_m']:10.2f} m{sd['centre_m_std']}: {row['amplitude_mm']:.3g} mm"
+              f"{sd['amplitude_mm_std']}, {row['wavelength_m']:.3g} m{sd['wavelength_m_std']}; "
+              f"LR {row['statistic']:.4g}, false-alarm probability "
+              f"{row['false_alarm_probability']:.3g}")
+    print(f"wrote {args.out}/settlements.csv, scan.json, scan.png")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="jaxtrack", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -600,6 +665,10 @@ def main(argv=None) -> int:
                         "the speed at the first sample (default 0)")
     p.add_argument("--duration-s", type=float, default=None,
                    help="record length (s; default: until the rear wheelset is 20 m past)")
+    p.add_argument("--line-m", type=float, default=None,
+                   help="a record over this many metres of line from --x0-m, settlements "
+                        "anywhere on it: one continuous run on a track segment (--track-slabs) "
+                        "that moves with the train (jaxtrack.line; ~10 s per km at 300 km/h)")
     p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE, help="sampling rate (Hz)")
     p.add_argument("--noise", type=float, default=0.0,
                    help="Gaussian noise, standard deviation as a fraction of the clean "
@@ -660,6 +729,23 @@ def main(argv=None) -> int:
     _add_model_args(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_fit)
+    p = sub.add_parser("scan", help="find and size every settlement in a long record")
+    p.add_argument("record", help="CSV with time_s, carbody_acc_m_s2 and position_m (required "
+                                  "here), uniformly sampled, any length")
+    p.add_argument("--profile", default="cosine",
+                   help="profile each detection is fitted with: cosine (default) or cosines:K")
+    p.add_argument("--false-alarm-per-km", type=float, default=DEFAULT_FALSE_ALARM_RATE,
+                   help="false detections per km of settlement-free line the threshold allows "
+                        f"(default {DEFAULT_FALSE_ALARM_RATE:g})")
+    p.add_argument("--calibration-km", type=int, default=DEFAULT_CALIBRATION_KM,
+                   help="km of settlement-free records (drawn from the fitted noise model) that "
+                        f"set the threshold (default {DEFAULT_CALIBRATION_KM})")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the calibration records")
+    _add_smooth_width_arg(p)
+    _add_vehicle_arg(p)
+    _add_model_args(p, slabs=SCAN_SLABS)
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_cmd_scan)
     args = parser.parse_args(argv)
     _enable_x64()
     _enable_compilation_cache()

@@ -270,3 +270,33 @@ def plot_fit_profile(fit, path, truth=None):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_scan(result, record, path):
+    """The record along the line with the detections' fitted responses, the detections shaded,
+    and the detection statistic with its threshold (positions in m, acceleration in m/s^2)."""
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True,
+                                 gridspec_kw={"height_ratios": [3, 2]})
+    x = record.position
+    ax.plot(x, record.acc, lw=0.5, color="0.4", label="record")
+    for k, (row, f) in enumerate(zip(result.detections, result.fits)):
+        half = 0.5 * row["wavelength_m"]
+        for a in (ax, bx):
+            a.axvspan(row["centre_m"] - half, row["centre_m"] + half, color="tab:red", alpha=0.2,
+                      lw=0)
+        if f is not None:
+            idx = f.first + np.arange(f.result.predicted.size)
+            ax.plot(x[idx], f.result.predicted, lw=0.8, color="tab:blue",
+                    label="fitted model" if k == 0 else None)
+    ax.set_ylabel("car-body acceleration (m/s$^2$)")
+    ax.legend(loc="upper right", fontsize=8)
+    bx.semilogy(result.position, np.maximum(result.statistic, 1e-2), lw=0.6, color="k")
+    bx.axhline(result.threshold, color="tab:red", ls="--", lw=0.8,
+               label=f"threshold ({result.false_alarm_rate:g} false alarms per km)")
+    bx.set_ylim(1e-1, None)
+    bx.set_ylabel("likelihood ratio")
+    bx.set_xlabel("settlement centre / leading wheelset position (m)")
+    bx.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -327,3 +327,39 @@ def _free_summary(result):
     return {"amplitude_mm": 1e3 * float(z[k]), "amplitude_mm_std": _json_float(1e3 * sd[k]),
             "wavelength_m": float(x[j] - x[i] + 2 * h), "wavelength_m_std": None,
             "centre_m": float(x[k]), "centre_m_std": None}
+
+
+SCAN_COLUMNS = ("centre_m", "centre_m_std", "amplitude_mm", "amplitude_mm_std", "wavelength_m",
+                "wavelength_m_std", "statistic", "false_alarm_probability", "fit_converged")
+
+
+def write_scan(out, result, record, *, resolution: str, vehicle: str = "crh3") -> dict:
+    """Write settlements.csv, scan.json and scan.png into ``out``; the summary."""
+    import csv
+    import json
+    import pathlib
+
+    from .plotting import plot_scan
+
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "settlements.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(SCAN_COLUMNS)
+        for row in result.detections:
+            w.writerow(["" if row.get(c) is None else
+                        (row[c] if isinstance(row[c], bool) else f"{row[c]:.6g}")
+                        for c in SCAN_COLUMNS])
+    summary = {
+        "record": record.source, "samples": record.n, "resolution": resolution,
+        "vehicle": vehicle, "threshold_likelihood_ratio": result.threshold,
+        "false_alarm_rate_per_km": result.false_alarm_rate,
+        "detections": [{k: (_json_float(v) if isinstance(v, float) else v)
+                        for k, v in row.items()} for row in result.detections],
+        "noise": result.noise_levels,
+        "gaps_s": [list(g) for g in result.gaps],
+        **result.info,
+    }
+    (out / "scan.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot_scan(result, record, out / "scan.png")
+    return summary

@@ -22,6 +22,20 @@ def test_readme_starts_with_the_two_commands():
     assert test_cmd in ci.splitlines()
 
 
+def test_line_and_scan_defaults_are_documented():
+    import importlib
+
+    line, scan = (importlib.import_module(f"jaxtrack.{m}") for m in ("line", "scan"))
+    for mod, names in ((line, ("DEFAULT_HOP", "DEFAULT_BEHIND", "DEFAULT_AHEAD", "DEFAULT_LEAD_IN")),
+                       (scan, ("TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "DEFAULT_WAVELENGTHS",
+                               "SPEED_BIN", "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM",
+                               "TEMPLATE_ERROR", "SCAN_SLABS", "FIT_LEAD", "FIT_TAIL",
+                               "FIT_QUANTUM", "FIT_FTOL", "FIT_MAX_REJECTIONS"))):
+        for name in names:
+            assert hasattr(mod, name)
+            assert f"`{mod.__name__.split('.')[-1]}.{name}`" in README, name
+
+
 def test_inverse_defaults_are_documented():
     from jaxtrack import inverse, noise, profiles, record
 

@@ -1,0 +1,149 @@
+"""The line scan: its statistic against the GLS likelihood ratio, its calibration records
+against their covariance, its refusals, and one scan of a synthetic line end to end."""
+
+import csv
+import importlib
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxtrack as jt
+from jaxtrack.cli import main
+from jaxtrack.summary import SCAN_COLUMNS
+
+# the module (jaxtrack.scan is its function, as jaxtrack.sweep is)
+sc = importlib.import_module("jaxtrack.scan")
+
+
+def test_correlation_is_every_window_dot_product():
+    rng = np.random.default_rng(0)
+    y, H = rng.normal(size=300), rng.normal(size=(3, 40))
+    direct = np.array([[h @ y[k:k + 40] for k in range(261)] for h in H])
+    np.testing.assert_allclose(np.asarray(sc._correlate(jnp.asarray(y), jnp.asarray(H))), direct,
+                               atol=1e-10)
+
+
+def test_statistic_is_the_gls_likelihood_ratio():
+    """Against -2 log of the ratio of the two Gaussian likelihoods, amplitude maximised over
+    c >= 0 by brute force: the settlement-free model (mean 0) and c * template."""
+    rng = np.random.default_rng(1)
+    n = 30
+    t = np.arange(n)
+    Sigma = 0.5 * np.exp(-np.abs(t[:, None] - t[None, :]) / 4.0) + 0.1 * np.eye(n)
+    m = np.sin(t / 3.0) * np.exp(-t / 10.0)
+    y = np.concatenate([0.7 * m + np.linalg.cholesky(Sigma) @ rng.normal(size=n),
+                        np.zeros(5)])
+    H = np.linalg.solve(Sigma, m)[None, :]
+    E = np.array([m @ H[0]])
+    stat, which, _ = sc._statistic(jnp.asarray(y), jnp.asarray(H), jnp.asarray(E))
+    cs = np.linspace(0.0, 3.0, 30001)
+
+    def quad(r):
+        return r @ np.linalg.solve(Sigma, r)
+
+    w = y[:n]
+    lr = quad(w) - min(quad(w - c * m) for c in cs)
+    np.testing.assert_allclose(float(stat[0]), lr, rtol=1e-6)
+    # a window the template anti-correlates with is no settlement: 0, not a negative one
+    neg = sc._statistic(jnp.asarray(-y), jnp.asarray(H), jnp.asarray(E))[0]
+    assert float(neg[0]) == 0.0
+
+
+def test_calibration_records_have_the_spectrum_s_covariance():
+    """FFT synthesis from a one-sided PSD (a resonance at 2 Hz, white noise added): the lag
+    covariances of 4000 records (one vmapped draw) against the spectrum's own
+    autocovariance (``noise._autocovariance``) plus the white variance at lag 0, within 5
+    standard errors."""
+    from jaxtrack.noise import _autocovariance
+
+    rate, length = 100.0, 128
+    df = 0.01
+    f = 0.2 + df * (np.arange(2000) + 0.5)
+    S = 1.0 / ((f**2 - 4.0) ** 2 + (0.4 * f) ** 2)
+    eig = sc._circulant_eigenvalues(f, df, S, rate, 1024) + 0.1
+    ys = np.asarray(sc._gaussian_records(jax.random.PRNGKey(0), eig, 4000, length))
+    target = _autocovariance(f, df, S, np.arange(length) / rate)
+    target[0] += 0.1
+    for lag in (0, 1, 10, 40):
+        prod = ys[:, :length - lag] * ys[:, lag:]
+        se = prod.mean(axis=1).std() / np.sqrt(ys.shape[0])
+        assert abs(prod.mean() - target[lag]) < 5 * se, lag
+
+
+def test_threshold_counts_peaks_per_km():
+    heights = [[9.0, 1.0], [3.0], [7.0, 2.0], [0.5]]  # four settlement-free km
+    # 0.5 per km over 4 km: two peaks above the threshold, so the third highest
+    assert sc._threshold(heights, 0.5) == 3.0
+    assert sc._exceedance(heights, 7.0) == 0.5
+    assert sc._exceedance(heights, 100.0) == 0.25  # at least 1 / km
+    with pytest.raises(ValueError, match="calibration_km"):
+        sc._threshold(heights, 0.1)
+
+
+def test_gaps_split_the_record_and_short_stretches_are_skipped():
+    t = np.concatenate([np.arange(1000), 1010 + np.arange(50), 1100 + np.arange(400)]) * 0.002
+    rec = jt.Record(time=t, acc=np.zeros(t.size), position=80.0 * t)
+    pieces, gaps, short, _ = sc._pieces(rec, 300)
+    assert pieces == [(0, 1000), (1050, 1450)]
+    assert short == [(1000, 1050)]
+    assert len(gaps) == 2 and gaps[0] == (pytest.approx(1.998), pytest.approx(2.02))
+
+
+def test_scan_refusals_name_the_problem():
+    t = np.arange(2000) * 0.002
+    with pytest.raises(ValueError, match="needs the position_m column"):
+        sc.scan(jt.Record(time=t, acc=np.zeros(t.size)))
+    x = 80.0 * t
+    x[700] = x[698]
+    with pytest.raises(ValueError, match="position_m must increase"):
+        sc.scan(jt.Record(time=t, acc=np.zeros(t.size), position=x))
+    short = np.arange(300) * 0.002
+    with pytest.raises(ValueError, match="shorter than one window"):
+        sc.scan(jt.Record(time=short, acc=np.zeros(300), position=80.0 * short))
+    with pytest.raises(ValueError, match="profile must be"):
+        sc.scan(jt.Record(time=t, acc=np.zeros(t.size), position=80.0 * t), profile="spline")
+
+
+@pytest.mark.slow
+def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, capsys):
+    """Through the CLI: ``synth --line-m`` makes 450 m of line at the coarse preset with two
+    settlements, random irregularity, 5 % noise and braking at 0.25 m/s^2; ``scan`` (same
+    preset) finds both, each centre within 1 m, amplitude and wavelength within the
+    issue's 15 % or, where the record holds less than that (the irregularity draw
+    decides), within 3 of the fit's own standard deviations; anything else it reports
+    must be a peak near the threshold, as settlement-free line gives at the stated rate
+    (this draw's irregularity holds a 2.7 mm look-alike at 421 m, LR 21 against 19)."""
+    model = ["--resolution", "coarse"]
+    record = tmp_path / "line.csv"
+    assert main(["synth", "--line-m", "450", "--amplitude-mm", "8,6", "--wavelength-m", "12,18",
+                 "--centre-m", "200,400", "--x0-m", "80", "--braking-m-s2", "0.25",
+                 "--noise", "0.05", "--irregularity", "chinese-hsr", *model,
+                 "--out", str(record)]) == 0
+    out = tmp_path / "scan"
+    assert main(["scan", str(record), "--calibration-km", "100", *model,
+                 "--out", str(out)]) == 0
+    with open(out / "settlements.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == SCAN_COLUMNS if rows else False
+    summary = json.loads((out / "scan.json").read_text())
+    assert summary["false_alarm_rate_per_km"] == sc.DEFAULT_FALSE_ALARM_RATE
+    assert (out / "scan.png").stat().st_size > 20_000
+    truth = ((8.0, 12.0, 200.0), (6.0, 18.0, 400.0))
+    for a, s, c in truth:
+        near = [r for r in rows if abs(float(r["centre_m"]) - c) < 5.0]
+        assert len(near) == 1, (c, rows)
+        row = near[0]
+        assert abs(float(row["centre_m"]) - c) < 1.0
+        for name, true in (("amplitude_mm", a), ("wavelength_m", s)):
+            err = abs(float(row[name]) - true)
+            assert err < max(0.15 * true, 3.0 * float(row[name + "_std"])), (name, row)
+        assert float(row["false_alarm_probability"]) <= 0.01
+    # anything else is a peak near the threshold, as settlement-free line gives at the
+    # stated rate (0.05 per km; each with its false-alarm probability)
+    for r in rows:
+        if all(abs(float(r["centre_m"]) - c) >= 5.0 for _, _, c in truth):
+            assert float(r["statistic"]) < 2.0 * summary["threshold_likelihood_ratio"], r
+    assert f"{len(rows)} settlement(s)" in capsys.readouterr().out
