@@ -53,7 +53,9 @@ fit window is part of its noise (fit such pairs with ``profile="cosines:K"``);
 the templates use the speed bin's centre (half a bin, 1 %, moves a centre by
 ~0.4 m before the fit);
 the detection's own non-linearity in the amplitude (the subgrade loses contact)
-is the fits' business, not the statistic's.
+is the fits' business, not the statistic's. The threshold is as good as the
+Gaussian noise model: on full line simulations (benchmarks/bench_scan.py) it gave
+0.20 false alarms per km where 0.05 was asked (4 in 20 km).
 """
 
 from __future__ import annotations
