@@ -98,7 +98,6 @@ class LineResult:
 class _Schedule:
     """Where each hop lays the segment (numpy, from the concrete kinematics)."""
 
-    n_hops: int
     hop_steps: int
     offsets: np.ndarray  # (n_hops,) m the segment is laid further on than scenario.track
     moves: np.ndarray  # (n_hops,) index into shifts: the hop's move from the previous segment
@@ -143,7 +142,7 @@ def _schedule(track, rear, *, x0, speed, acceleration, jerk, dt, duration, hop, 
     moves_m = np.diff(offsets, prepend=offsets[0])
     slabs = np.rint(moves_m / period).astype(int)
     shifts, moves = np.unique(slabs, return_inverse=True)  # slabs[0] = 0: the first hop
-    return _Schedule(n_hops, hop_steps, offsets, moves, tuple(int(s) for s in shifts),
+    return _Schedule(hop_steps, offsets, moves, tuple(int(s) for s in shifts),
                      lead[:-1] - offsets, v[:-1],
                      acceleration + jerk * t[:-1])
 
@@ -196,8 +195,7 @@ def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_
     plan = _schedule(track, rear, x0=x0, speed=speed, acceleration=acc, jerk=jerk, dt=float(dt),
                      duration=float(duration), hop=float(hop), save_every=int(save_every),
                      behind=float(behind), ahead=float(ahead))
-    reach = (float(plan.offsets[0] + track.x_start), float(plan.offsets[-1] + track.x_end))
-    _check_reach(scenario, reach)
+    _check_reach(scenario, _reach(track, plan))
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     first = _hop_scenario(scenario, plan.offsets[0], plan.x_local[0], plan.speed[0],
                           plan.acceleration[0])
@@ -304,6 +302,10 @@ def line_reach(scenario, *, duration, dt=DEFAULT_DT, hop=DEFAULT_HOP, save_every
                      acceleration=float(scenario.acceleration), jerk=float(scenario.jerk),
                      dt=float(dt), duration=float(duration), hop=float(hop),
                      save_every=int(save_every), behind=float(behind), ahead=float(ahead))
+    return _reach(track, plan)
+
+
+def _reach(track, plan):
     return float(plan.offsets[0] + track.x_start), float(plan.offsets[-1] + track.x_end)
 
 

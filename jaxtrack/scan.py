@@ -225,13 +225,13 @@ def _templates(speeds, wavelengths, *, track, vehicle, contact, sensor_offset, m
                      + [(wavelengths[0], v, 0.0) for v in speeds])
     static = dict(modes=modes, dt=dt, duration=n / rate + dt, n=n, rate=rate)
     params = (track, vehicle, contact, jnp.asarray(sensor_offset))
-    out, seconds = _run_batched(params, static, cases, None, DEFAULT_MEMORY_BUDGET, progress,
-                                batch=_template_batch, label="scan templates")
+    out, _ = _run_batched(params, static, cases, None, DEFAULT_MEMORY_BUDGET, progress,
+                          batch=_template_batch, label="scan templates")
     if not np.all(np.isfinite(out)):
         raise ValueError("scan: a template run refused its inputs (speed, track or time step)")
     B, G = len(speeds), len(wavelengths)
     level = out[B * G:]
-    return out[:B * G].reshape(B, G, n) - level[:, None, :], seconds
+    return out[:B * G].reshape(B, G, n) - level[:, None, :]
 
 
 # --- noise -------------------------------------------------------------------------------
@@ -251,7 +251,7 @@ def _model_parts(speeds, wavelengths, n, rate, track, vehicle, contact, sensor_o
                  dt):
     """Templates (B, G, n), spectra per speed, and each speed's window covariance R in its
     eigenbasis (U (B, n, n), lam (B, n)); kept for the next scan with the same arguments."""
-    M, _ = _templates(speeds, np.asarray(wavelengths), track=track, vehicle=vehicle,
+    M = _templates(speeds, np.asarray(wavelengths), track=track, vehicle=vehicle,
                       contact=contact, sensor_offset=sensor_offset, modes=modes, dt=dt, n=n,
                       rate=rate, progress=None)
     spectra = _spectra(speeds, track=track, vehicle=vehicle, contact=contact, modes=modes,
@@ -678,7 +678,7 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
     """Fit one detection on the record's window around it, in the model track's coordinates:
     moved by whole slabs and cut to a whole number of ``FIT_QUANTUM`` samples, so that
     windows share a few layouts, each compiled once."""
-    from .inverse import Experiment, fit
+    from .inverse import fit
     from .profiles import CosineProfile
 
     centre, wave = row["centre_m"], row["wavelength_m"]
@@ -689,13 +689,11 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
     if first < piece[0] or first + n > piece[1]:
         raise ValueError(f"its window (samples {first} to {first + n}) runs past the record's "
                          "end or a gap")
-    k = first + np.arange(n)
     period = float(track.slab_period)
     shift = period * round((centre - _CENTRE) / period)
-    window = Record(time=record.time[k], acc=record.acc[k], position=x[k] - shift,
-                    source=f"{record.source} at {centre:.1f} m")
-    exp = Experiment.from_record(window, track=track, vehicle=vehicle, modes=modes, dt=dt,
-                                 contact=contact, sensor_offset=sensor_offset)
+    exp = _window_experiment(record, first, n, shift, track=track, vehicle=vehicle,
+                             modes=modes, dt=dt, contact=contact, sensor_offset=sensor_offset)
+    window = exp.record
     # the scan's spectrum at this speed: the fit re-estimates its levels on the window
     noise = NoiseModel.from_spectrum(window.elapsed, *spectrum,
                                      info={"psd": "Chinese high-speed ballastless, vertical "
@@ -715,16 +713,22 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
 def _response(record, index, n, fitted, *, track, vehicle, modes, dt, contact, sensor_offset):
     """(n,) the fitted settlement's response at the sensor over the scan window of ``n``
     samples from ``index``: the record's own kinematics, the fit's coordinates."""
-    from .inverse import Experiment
-
-    k = index + np.arange(n)
-    window = Record(time=record.time[k], acc=record.acc[k],
-                    position=record.position[k] - fitted.shift, source=record.source)
-    exp = Experiment.from_record(window, track=track, vehicle=vehicle, modes=modes, dt=dt,
-                                 contact=contact, sensor_offset=sensor_offset)
+    exp = _window_experiment(record, index, n, fitted.shift, track=track, vehicle=vehicle,
+                             modes=modes, dt=dt, contact=contact, sensor_offset=sensor_offset)
     settlement = fitted.result.settlement
     # less the run over level track, as the templates: one structure, one program
     return np.asarray(exp.predict(settlement)) - np.asarray(exp.predict(_level(settlement)))
+
+
+def _window_experiment(record, first, n, shift, **model):
+    """The ``Experiment`` of the record's samples ``first`` to ``first + n``, positions moved
+    ``shift`` m (whole slabs) onto the model track."""
+    from .inverse import Experiment
+
+    k = first + np.arange(n)
+    window = Record(time=record.time[k], acc=record.acc[k], position=record.position[k] - shift,
+                    source=f"{record.source} from sample {first}")
+    return Experiment.from_record(window, **model)
 
 
 def _level(settlement):
