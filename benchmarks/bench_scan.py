@@ -1,7 +1,7 @@
 """Line scan: km of record scanned per minute, what it finds, its false-alarm rate, and the
 moving track segment's cost against one long track, measured in one run.
 
-    python benchmarks/bench_scan.py [--resolution paper|coarse] [--records 3] [--null 20]
+    python benchmarks/bench_scan.py [--resolution paper|coarse] [--records 3] [--null 40]
 
 * **Line synthesis**: ``line.simulate_line`` over 2.5 s (210 m) on its 150 m segment
   against ``simulate`` on one 400 m track holding the same stretch (what a line run would
@@ -102,7 +102,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", choices=("paper", "coarse"), default="paper")
     ap.add_argument("--records", type=int, default=3)
-    ap.add_argument("--null", type=int, default=20)
+    ap.add_argument("--null", type=int, default=40)
     ap.add_argument("--no-baseline", action="store_true")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)

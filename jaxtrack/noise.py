@@ -48,6 +48,9 @@ __all__ = ["NoiseModel", "carbody_transfer", "transfer_function", "irregularity_
 DEFAULT_IRREGULARITY_WAVELENGTHS = (2.0, 200.0)  # m
 # frequency points over the band: 0.01 Hz apart at 300 km/h, far finer than 1 / record length
 DEFAULT_N_FREQ = 4000
+# relative speed step of a speed range's mixture spectrum: a feature at f moves by 0.2 %
+# of f, under 0.1 Hz up to the band's edge at 300 km/h (a 1 s window resolves 1 Hz)
+SPEED_RANGE_STEP = 0.002
 # The largest standard deviation of the estimated irregularity level a fit accepts, as
 # a fraction of the level (and at least of the PSD's published level): past 0.5 a level
 # near the published one cannot be told from no irregularity at all (+-2 sd spans 0-2).
@@ -101,24 +104,47 @@ def transfer_function(scenario, *, modes=None, sensor_offset=0.0):
 
 def irregularity_response_psd(scenario, *, modes=None, sensor_offset=0.0,
                               wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
-                              n_freq=DEFAULT_N_FREQ, transfer=None):
+                              n_freq=DEFAULT_N_FREQ, transfer=None, speed_range=None):
     """``(f, df, S)``: one-sided PSD ``S`` ((m/s^2)^2/Hz) of the car-body acceleration at
     the sensor under the Chinese high-speed irregularity, at ``n_freq`` frequencies ``f``
     (Hz) spaced ``df`` over the band the ``wavelengths`` (m) make at the scenario's speed.
-    ``transfer``: the scenario's ``transfer_function`` when already made (another speed)."""
+    ``transfer``: the scenario's ``transfer_function`` when already made (another speed).
+
+    ``speed_range=(v_lo, v_hi)`` (m/s): for a record whose speed drifts over that range,
+    the PSD averaged over its speeds (uniformly in log speed, at most
+    ``SPEED_RANGE_STEP`` apart, both ends included), on one grid over the bands of all
+    of them: the covariance of the stretches' mixture. The spectrum at one speed of the
+    range holds sensor noise alone past its band edge (``v / wavelengths[0]``), where a
+    stretch run faster holds irregularity response: whitened, a thousandfold. The
+    envelope (the largest PSD at any speed) would bound every stretch's spectrum, but it
+    fills the wheel-distance notches that move with the speed, on which a matched filter
+    leans: the mixture keeps its variance within a few per cent at every speed of a 2 %
+    range (``tests/test_noise.py``).
+    """
     lo, hi = (float(v) for v in wavelengths)
     check_range("wavelengths[0]", lo, 0.0, lo_open=True, unit="m")
     check_range("wavelengths[1]", hi, lo, lo_open=True, unit="m")
-    v = float(scenario.speed)
-    df = (v / lo - v / hi) / n_freq
-    f = v / hi + df * (np.arange(n_freq) + 0.5)
+    if speed_range is None:
+        v_lo = v_hi = float(scenario.speed)
+    else:
+        v_lo, v_hi = (float(v) for v in speed_range)
+        check_range("speed_range[0]", v_lo, 0.0, lo_open=True, unit="m/s")
+        check_range("speed_range[1]", v_hi, v_lo, unit="m/s")
+    df = (v_hi / lo - v_lo / hi) / n_freq
+    f = v_lo / hi + df * (np.arange(n_freq) + 0.5)
     if transfer is None:
         transfer = transfer_function(scenario, modes=modes, sensor_offset=sensor_offset)
     H = transfer(f)
-    tau = -np.asarray(scenario.vehicle.wheel_offsets(), float) / v
-    total = np.sum(H * np.exp(-2j * np.pi * f[:, None] * tau[None, :]), axis=1)
-    S_t = 1e-6 * chinese_hsr_psd(f / v) / v  # mm^2/(1/m) -> m^2/Hz
-    return f, df, np.abs(total) ** 2 * S_t
+    offsets = np.asarray(scenario.vehicle.wheel_offsets(), float)
+    n_speeds = 1 if v_hi == v_lo else 1 + int(math.ceil(math.log(v_hi / v_lo)
+                                                        / SPEED_RANGE_STEP))
+    S = np.zeros(n_freq)
+    for v in np.geomspace(v_lo, v_hi, n_speeds):
+        total = np.sum(H * np.exp(2j * np.pi * f[:, None] * offsets[None, :] / v), axis=1)
+        inside = (f >= v / hi) & (f <= v / lo)
+        S_t = np.where(inside, 1e-6 * chinese_hsr_psd(f / v) / v, 0.0)  # mm^2/(1/m) -> m^2/Hz
+        S += np.abs(total) ** 2 * S_t / n_speeds
+    return f, df, S
 
 
 def _autocovariance(f, df, S, lags):
@@ -289,13 +315,15 @@ def noise_model_for(exp, *, wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
                          "combine with a band-pass (band): use noise='white' with a band, "
                          "or no band")
     lo, hi = exp.speed_range
-    speed = 0.5 * (lo + hi)  # a record whose speed drifts: its mid-range speed
+    speed = 0.5 * (lo + hi)  # the linearisation stands, so any speed serves the transfer
     scenario = Scenario(exp.track, exp.vehicle, UniformSettlement(0.0), speed=speed,
                         contact=exp.contact, x0=exp.x0)
     f, df, S = irregularity_response_psd(scenario, modes=exp.modes,
                                          sensor_offset=exp.sensor_offset,
-                                         wavelengths=wavelengths, n_freq=n_freq)
+                                         wavelengths=wavelengths, n_freq=n_freq,
+                                         speed_range=(lo, hi))
     info = {"psd": "Chinese high-speed ballastless, vertical (paper Eq. 20)",
-            "wavelengths_m": [float(w) for w in wavelengths], "speed_m_s": float(speed),
+            "wavelengths_m": [float(w) for w in wavelengths],
+            "speed_range_m_s": [float(lo), float(hi)],
             "band_hz": [float(f[0] - 0.5 * df), float(f[-1] + 0.5 * df)]}
     return NoiseModel.from_spectrum(exp.record.elapsed, f, df, S, info=info)

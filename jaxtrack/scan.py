@@ -12,7 +12,12 @@ every sample. Four stages:
    whole slabs, so one batch serves every window of the line.
 2. **Noise.** The correlated-noise model of ``jaxtrack.noise`` (the car-body
    response to the Chinese high-speed irregularity, linearised model, plus white
-   sensor noise) on a window's samples, at each speed bin; its two levels are
+   sensor noise) on a window's samples, for each noise bin (``NOISE_SPEED_BIN``
+   wide, finer than the templates'): its spectrum the mixture over the speeds its
+   windows run at. (At the bin's centre speed alone, a window a little faster
+   holds irregularity response past the centre's band edge, where that model has
+   sensor noise alone; whitened, it made the statistic peak there: four times the
+   stated false alarms on simulated line.) Its two levels are
    estimated by maximum likelihood over the record's non-overlapping windows,
    then again over those clear of every detection.
 3. **Detection.** In a window ``y`` whose speed falls in bin ``b``, the
@@ -55,7 +60,7 @@ the templates use the speed bin's centre (half a bin, 1 %, moves a centre by
 the detection's own non-linearity in the amplitude (the subgrade loses contact)
 is the fits' business, not the statistic's. The threshold is as good as the
 Gaussian noise model: on full line simulations (benchmarks/bench_scan.py) it gave
-0.20 false alarms per km where 0.05 was asked (4 in 20 km).
+2 false alarms in 40 km where 0.05 per km was asked.
 """
 
 from __future__ import annotations
@@ -95,6 +100,11 @@ LEAD = 37.5  # m from the window's first leading-wheelset position to the centre
 TAIL = 40.0  # m the rear wheelset runs past the section in a window: the car body's response
 #             to a settlement (1-2 Hz bounce and pitch, damped) has died out by then
 SPEED_BIN = 0.02  # relative width of a template speed bin: +-1 % of speed moves a centre by 0.4 m
+# relative width of a noise bin (windows whose noise model is one mixture spectrum): the
+# wheel-distance notches move with the speed and the matched filters lean on them; over a
+# 2.4 % range a filter's variance ran 0.89-1.19 of the mixture's, over 0.9 % (this plus a
+# window's own speed change at 0.25 m/s^2) within 4 % (tests/test_noise.py)
+NOISE_SPEED_BIN = 0.005
 DEFAULT_FALSE_ALARM_RATE = 0.05  # false detections per km of settlement-free line
 DEFAULT_CALIBRATION_KM = 400  # km of settlement-free records drawn to set the threshold
 # the template wavelengths: ~15 % apart, where a matched filter loses little (and the fit
@@ -237,24 +247,28 @@ def _templates(speeds, wavelengths, *, track, vehicle, contact, sensor_offset, m
 # --- noise -------------------------------------------------------------------------------
 
 
-def _spectra(speeds, *, track, vehicle, contact, modes, sensor_offset):
-    """The irregularity response's ``(f, df, S)`` at each speed (one linearisation)."""
-    scenario = Scenario(track, vehicle, UniformSettlement(0.0), speed=float(speeds[0]),
+def _spectra(ranges, *, track, vehicle, contact, modes, sensor_offset):
+    """Each noise bin's irregularity-response ``(f, df, S)``: the mixture over the speeds
+    its windows run at (``ranges``), one linearisation."""
+    scenario = Scenario(track, vehicle, UniformSettlement(0.0), speed=float(ranges[0][0]),
                         contact=contact, x0=_CENTRE - LEAD)
     transfer = transfer_function(scenario, modes=modes, sensor_offset=sensor_offset)
-    return [irregularity_response_psd(scenario.replace(speed=float(v)), transfer=transfer)
-            for v in speeds]
+    return [irregularity_response_psd(scenario, transfer=transfer, speed_range=r)
+            for r in ranges]
 
 
 @functools.lru_cache(maxsize=4)
-def _model_parts(speeds, wavelengths, n, rate, track, vehicle, contact, sensor_offset, modes,
-                 dt):
-    """Templates (B, G, n), spectra per speed, and each speed's window covariance R in its
-    eigenbasis (U (B, n, n), lam (B, n)); kept for the next scan with the same arguments."""
-    M = _templates(speeds, np.asarray(wavelengths), track=track, vehicle=vehicle,
+def _model_parts(template_speeds, of_template, ranges, wavelengths, n, rate, track, vehicle,
+                 contact, sensor_offset, modes, dt):
+    """For each of B noise bins: its templates (B, G, n: those of template bin
+    ``of_template[b]``, run at ``template_speeds``), its spectrum (over its speed range),
+    its window covariance R in its eigenbasis (U (B, n, n), lam (B, n)); kept for the next
+    scan with the same arguments."""
+    M = _templates(template_speeds, np.asarray(wavelengths), track=track, vehicle=vehicle,
                       contact=contact, sensor_offset=sensor_offset, modes=modes, dt=dt, n=n,
                       rate=rate, progress=None)
-    spectra = _spectra(speeds, track=track, vehicle=vehicle, contact=contact, modes=modes,
+    M = M[np.asarray(of_template)]
+    spectra = _spectra(ranges, track=track, vehicle=vehicle, contact=contact, modes=modes,
                        sensor_offset=sensor_offset)
     R = np.stack([_toeplitz(_autocovariance(*sp, np.arange(n) / rate)) for sp in spectra])
     lam, U = np.linalg.eigh(R)
@@ -404,10 +418,24 @@ def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
                          f"{v_lo:.4g} m/s), the longest stretch without gaps "
                          f"{max(b - a for a, b in short)} samples")
     lo, hi = np.log(v_lo), np.log(v_hi)
-    n_bins = max(1, int(math.ceil((hi - lo) / math.log1p(SPEED_BIN) - 1e-9)))
-    speeds = np.exp(lo + (hi - lo) * (np.arange(n_bins) + 0.5) / n_bins)
+    def bins_of(width):
+        count = max(1, int(math.ceil((hi - lo) / math.log1p(width) - 1e-9)))
+        return count, np.exp(lo + (hi - lo) * (np.arange(count) + 0.5) / count)
+
+    # noise bins (speeds: their centres) are finer than template bins: each noise bin
+    # takes the templates of the template bin its centre falls in
+    n_templates, template_speeds = bins_of(SPEED_BIN)
+    n_bins, speeds = bins_of(NOISE_SPEED_BIN)
+    of_template = tuple(int(i) for i in np.minimum(
+        (np.arange(n_bins) + 0.5) * n_templates // n_bins, n_templates - 1))
+    # a window is binned by its middle's speed; its ends run up to half its change away
+    pad = 0.5 * max(float(np.max(np.abs(np.log(v[a + n - 1:b]) - np.log(v[a:b - n + 1]))))
+                    for a, b in pieces)
+    edges = np.exp(lo + (hi - lo) * np.arange(n_bins + 1) / n_bins)
+    ranges = tuple((float(edges[i] * math.exp(-pad)), float(edges[i + 1] * math.exp(pad)))
+                   for i in range(n_bins))
     # a window lasts n samples at every speed: the fastest bin's run must stay on the track
-    end = _CENTRE - LEAD + float(speeds.max()) * (n / rate + 2 * dt)
+    end = _CENTRE - LEAD + float(template_speeds.max()) * (n / rate + 2 * dt)
     if end > track.x_end:
         raise ValueError(
             f"{record.source}: its speed varies from {v_lo:.4g} to {v_hi:.4g} m/s; a scan "
@@ -417,9 +445,11 @@ def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
 
     # templates and noise spectra: the same for every record with these speeds and layout
     t0 = time.perf_counter()
-    model = (tuple(float(s) for s in speeds), tuple(float(w) for w in wavelengths), n, rate,
+    model = (tuple(float(s) for s in template_speeds), of_template, ranges,
+             tuple(float(w) for w in wavelengths), n, rate,
              track, vehicle, contact, float(sensor_offset), modes, float(dt))
-    say(f"scan: templates at {n_bins} speed(s) x {len(wavelengths)} wavelengths, noise spectra")
+    say(f"scan: templates at {n_templates} speed(s) x {len(wavelengths)} wavelengths, noise "
+        f"spectra at {n_bins}")
     try:
         M, spectra, U, lam = _model_parts(*model)
     except TypeError:  # a traced or array-valued parameter: not hashable, not kept
@@ -627,7 +657,8 @@ def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
     t_detect = time.perf_counter() - t0 - t_fits
     info = {"rate_hz": rate, "window_samples": n, "window_s": n / rate, "lead_m": LEAD,
             "tail_m": TAIL, "wavelengths_m": [float(w) for w in wavelengths],
-            "speed_bins_m_s": [float(s) for s in speeds], "speed_range_m_s": [v_lo, v_hi],
+            "template_speeds_m_s": [float(s) for s in template_speeds],
+            "speed_range_m_s": [v_lo, v_hi], "noise_bin_ranges_m_s": [list(r) for r in ranges],
             "template_amplitude_m": TEMPLATE_AMPLITUDE, "calibration_km": int(calibration_km),
             "length_km": length_km, "sensor_offset_m": float(sensor_offset),
             "modes": [modes.rail, modes.slab, modes.base], "dt_s": dt,

@@ -26,6 +26,49 @@ def test_at_low_frequency_the_car_body_follows_the_rail():
         assert np.all(np.abs(H.sum(axis=1).imag) < 1e-2 * (2 * np.pi * f) ** 2)
 
 
+def test_a_drifting_record_s_mixture_spectrum_keeps_a_matched_filter_calibrated():
+    """Matched filters (pulses 5, 20 and 80 ms wide) whitened by the noise model of a speed
+    range, applied to the response at single speeds in it: the output's variance against
+    the model's, var = h' B h / m' h with h = A^-1 m (A the model's covariance, B the
+    speed's). Over a 0.9 % range the mixture keeps it within 4 % at both ends and the
+    middle. The spectrum at the middle speed alone lets the fastest stretch's response
+    past its band edge and the moved wheel-distance notches through: at the end of a
+    2.4 % range (the scan's former bins) the variance doubled."""
+    from jaxtrack.noise import _autocovariance, transfer_function
+
+    s = jt.Scenario(TRACK, jt.Vehicle(), contact=jt.SmoothContact())
+    transfer = transfer_function(s, modes=COARSE)
+    v0, v1 = 80.0, 80.0 * 1.009
+    vm = np.sqrt(v0 * v1)
+    rate, n = 500.0, 600
+    k = np.arange(n)
+
+    def psd(v, **kw):
+        return irregularity_response_psd(s.replace(speed=v), transfer=transfer, **kw)
+
+    centre = psd(vm)
+    white = 1e-3 * _autocovariance(*centre, np.zeros(1))[0]
+
+    def cov(spectrum):
+        c = _autocovariance(*spectrum, k / rate)
+        return c[np.abs(k[:, None] - k[None, :])] + white * np.eye(n)
+
+    pulses = [np.exp(-((k / rate - 0.6) / w) ** 2) for w in (0.005, 0.02, 0.08)]
+
+    def variances(A, v):
+        B = cov(psd(v))
+        return np.array([h @ B @ h / (m @ h) for m in pulses
+                         for h in [np.linalg.solve(A, m)]])
+
+    mixture = cov(psd(vm, speed_range=(v0, v1)))
+    for v in (v0, vm, v1):
+        np.testing.assert_allclose(variances(mixture, v), 1.0, atol=0.04)
+    worst = variances(cov(centre), v1).max()
+    assert worst > variances(mixture, v1).max() + 0.02
+    assert variances(cov(psd(np.sqrt(v0 * v0 * 1.024))), v0 * 1.024).max() > 1.5
+    np.testing.assert_allclose(psd(vm, speed_range=(vm, vm))[2], centre[2])
+
+
 def test_transfer_refuses_a_train():
     with pytest.raises(ValueError, match="single car"):
         carbody_transfer(jt.Scenario(TRACK, jt.Train.of(2)), [1.0], modes=COARSE)
