@@ -419,7 +419,13 @@ def _cmd_synth(args) -> int:
     track, modes, dt = _model(args)
     key_irr, key_noise = jax.random.split(jax.random.PRNGKey(args.seed))
     contact = contact_law(args.contact, args.smooth_width_mm * 1e-3)
-    if args.line_m is not None:
+    if args.positions is not None:
+        record = _synth_line(args, settlement, track, modes, dt, contact, key_irr, key_noise)
+        v = np.diff(record.position) / np.diff(record.time)
+        parts_note = (f"over {record.position[-1] - record.position[0]:.6g} m of line (a track "
+                      f"segment moving with the train) following {args.positions} "
+                      f"({KMH * v.min():.4g}-{KMH * v.max():.4g} km/h),")
+    elif args.line_m is not None:
         record = _synth_line(args, settlement, track, modes, dt, contact, key_irr, key_noise)
         parts_note = f"over {args.line_m:g} m of line (a track segment moving with the train)"
     else:
@@ -429,8 +435,8 @@ def _cmd_synth(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     write_record(out, record)
     braking = f" braking at {args.braking_m_s2:g} m/s^2," if args.braking_m_s2 else ""
-    print(f"synthetic record: {len(parts)} cosine(s) {parts_note}, {args.speed_kmh:g} km/h at "
-          f"x0,{braking} noise {args.noise:g} x RMS, irregularity {args.irregularity}, "
+    kinematics = "" if args.positions else f" {args.speed_kmh:g} km/h at x0,{braking}"
+    print(f"synthetic record: {len(parts)} cosine(s) {parts_note}{kinematics} noise {args.noise:g} x RMS, irregularity {args.irregularity}, "
           f"{record.n} samples at {args.rate_hz:g} Hz over {record.elapsed[-1]:.3f} s; peak "
           f"|acc| {np.abs(record.acc).max():.4g} m/s^2")
     print(f"wrote {out}")
@@ -441,15 +447,25 @@ def _synth_line(args, settlement, track, modes, dt, contact, key_irr, key_noise)
     import dataclasses
 
     from .line import synthesize_line
+    from .record import read_trajectory
 
     if args.duration_s is not None:
-        raise ValueError("--duration-s and --line-m exclude each other: a line record lasts "
-                         "until the leading wheelset has run --line-m")
+        raise ValueError("--duration-s and --line-m (or --positions) exclude each other: a "
+                         "line record lasts until the leading wheelset has run --line-m")
+    if args.positions is not None:
+        given = [flag for flag, on in (("--line-m", args.line_m is not None),
+                                       ("--speed-kmh", args.speed_kmh != KMH * DEFAULT_SPEED),
+                                       ("--x0-m", args.x0_m != DEFAULT_X0),
+                                       ("--braking-m-s2", args.braking_m_s2 != 0.0)) if on]
+        if given:
+            raise ValueError(f"--positions gives the motion: leave out {', '.join(given)}")
+        motion = {"trajectory": read_trajectory(args.positions)}
+    else:
+        motion = {"speed": args.speed_kmh / KMH, "length": args.line_m, "x0": args.x0_m,
+                  "acceleration": -args.braking_m_s2}
     record = synthesize_line(
-        settlement, speed=args.speed_kmh / KMH, length=args.line_m, x0=args.x0_m,
-        key=key_noise, rate=args.rate_hz, noise=args.noise, track=track, vehicle=_vehicle(args),
+        settlement, **motion, key=key_noise, rate=args.rate_hz, noise=args.noise, track=track, vehicle=_vehicle(args),
         modes=modes, dt=dt, contact=contact, sensor_offset=args.sensor_offset_m,
-        acceleration=-args.braking_m_s2,
         irregularity_key=key_irr if args.irregularity == "chinese-hsr" else None)
     return dataclasses.replace(record, position=None) if args.no_position else record
 
@@ -669,6 +685,10 @@ def main(argv=None) -> int:
                    help="a record over this many metres of line from --x0-m, settlements "
                         "anywhere on it: one continuous run on a track segment (--track-slabs) "
                         "that moves with the train (jaxtrack.line; ~10 s per km at 300 km/h)")
+    p.add_argument("--positions", default=None, metavar="CSV",
+                   help="a line record (as --line-m) following the speed profile in CSV "
+                        "(time_s, position_m of the leading wheelset: a planned or measured "
+                        "run); the record spans its rows")
     p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE, help="sampling rate (Hz)")
     p.add_argument("--noise", type=float, default=0.0,
                    help="Gaussian noise, standard deviation as a fraction of the clean "

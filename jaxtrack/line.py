@@ -105,10 +105,11 @@ class _Schedule:
     x_local: np.ndarray  # (n_hops,) m, the leading wheelset on its segment at the hop start
     speed: np.ndarray  # (n_hops,) m/s at the hop start
     acceleration: np.ndarray  # (n_hops,) m/s^2 at the hop start
+    jerk: np.ndarray  # (n_hops,) m/s^3 over the hop
 
 
 def _schedule(track, rear, *, x0, speed, acceleration, jerk, dt, duration, hop, save_every,
-              behind, ahead) -> _Schedule:
+              behind, ahead, trajectory=None) -> _Schedule:
     check_range("dt", dt, 0.0, lo_open=True, unit="s")
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
     check_range("save_every", save_every, 1)
@@ -119,15 +120,19 @@ def _schedule(track, rear, *, x0, speed, acceleration, jerk, dt, duration, hop, 
     hop_steps = max(save_every, int(round(hop / dt / save_every)) * save_every)
     n_hops = math.ceil(duration / (hop_steps * dt) - 1e-9)
     t = hop_steps * dt * np.arange(n_hops + 1)
-    stops = [r.real for r in np.atleast_1d(np.roots([0.5 * jerk, acceleration, speed]))
-             if abs(r.imag) < 1e-9 and 0.0 < r.real <= t[-1]]
-    if stops:
-        raise ValueError(f"acceleration: the train would stop at t = {min(stops):.4g} s, within "
-                         f"the run ({t[-1]:g} s in whole hops; speed {speed:g} m/s, "
-                         f"acceleration {acceleration:g} m/s^2, jerk {jerk:g} m/s^3); jaxtrack "
-                         "models a train moving forward")
-    v = speed + t * (acceleration + 0.5 * jerk * t)
-    lead = x0 + _travel(speed, acceleration, jerk, t)
+    if trajectory is None:
+        stops = [r.real for r in np.atleast_1d(np.roots([0.5 * jerk, acceleration, speed]))
+                 if abs(r.imag) < 1e-9 and 0.0 < r.real <= t[-1]]
+        if stops:
+            raise ValueError(f"acceleration: the train would stop at t = {min(stops):.4g} s, "
+                             f"within the run ({t[-1]:g} s in whole hops; speed {speed:g} m/s, "
+                             f"acceleration {acceleration:g} m/s^2, jerk {jerk:g} m/s^3); "
+                             "jaxtrack models a train moving forward")
+        v = speed + t * (acceleration + 0.5 * jerk * t)
+        lead = x0 + _travel(speed, acceleration, jerk, t)
+        acc_h, jerk_h = acceleration + jerk * t[:-1], np.full(n_hops, float(jerk))
+    else:
+        lead, v, acc_h, jerk_h = _trajectory_hops(trajectory, t)
     period = float(track.slab_period)
     start = track.x_start + behind + rear  # the leading wheelset's place at a hop start
     offsets = period * np.floor((lead[:-1] - start) / period + 1e-9)
@@ -143,8 +148,47 @@ def _schedule(track, rear, *, x0, speed, acceleration, jerk, dt, duration, hop, 
     slabs = np.rint(moves_m / period).astype(int)
     shifts, moves = np.unique(slabs, return_inverse=True)  # slabs[0] = 0: the first hop
     return _Schedule(hop_steps, offsets, moves, tuple(int(s) for s in shifts),
-                     lead[:-1] - offsets, v[:-1],
-                     acceleration + jerk * t[:-1])
+                     lead[:-1] - offsets, v[:-1], acc_h, jerk_h)
+
+
+def _hermite(tq, t, x):
+    """Position and speed at ``tq`` of the piecewise cubic through the samples ``x(t)`` with
+    their second-order finite-difference speeds: exact for a motion quadratic in time."""
+    v = np.gradient(x, t, edge_order=2) if t.size > 2 else np.gradient(x, t)
+    i = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, t.size - 2)
+    h = t[i + 1] - t[i]
+    s = (tq - t[i]) / h
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, \
+        s**3 - s**2
+    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+    pos = h00 * x[i] + h10 * h * v[i] + h01 * x[i + 1] + h11 * h * v[i + 1]
+    vel = (d00 * x[i] + d01 * x[i + 1]) / h + d10 * v[i] + d11 * v[i + 1]
+    return pos, vel
+
+
+def _trajectory_hops(trajectory, t):
+    """Positions and speeds at the hop times ``t`` from a tabulated trajectory, and each
+    hop's (acceleration, jerk): the cubic through both ends' positions and speeds (the
+    vehicle's motion is a cubic in time within a hop; position and speed are continuous
+    across hops, the acceleration steps)."""
+    tt, xx = _checked_trajectory(trajectory)
+    if tt[0] > t[0] + 1e-9 or tt[-1] < t[-1] - 1e-9:
+        raise ValueError(f"trajectory: it covers t = {tt[0]:g} to {tt[-1]:g} s; the run needs "
+                         f"{t[0]:g} to {t[-1]:g} s (its duration in whole hops)")
+    lead, v = _hermite(t, tt, xx)
+    T = np.diff(t)
+    D = np.diff(lead) - v[:-1] * T
+    E = np.diff(v)
+    jerk = 12.0 * (0.5 * E * T - D) / T**3
+    acc = (E - 0.5 * jerk * T**2) / T
+    # the speed over a hop, v0 + a s + j s^2 / 2, at its ends and its turning point
+    turn = np.clip(np.where(jerk != 0.0, -acc / np.where(jerk != 0.0, jerk, 1.0), 0.0), 0.0, T)
+    low = np.minimum(np.minimum(v[:-1], v[1:]), v[:-1] + turn * (acc + 0.5 * jerk * turn))
+    if np.any(low <= 0.0):
+        k = int(np.argmax(low <= 0.0))
+        raise ValueError(f"trajectory: the speed falls to {low[k]:.3g} m/s in the hop from "
+                         f"t = {t[k]:.4g} s; jaxtrack models a train moving forward")
+    return lead, v, acc, jerk
 
 
 @functools.lru_cache(maxsize=32)
@@ -169,7 +213,8 @@ def _sine_shift(n, length, d):
 
 
 def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_HOP,
-                  save_every=20, behind=DEFAULT_BEHIND, ahead=DEFAULT_AHEAD) -> LineResult:
+                  save_every=20, behind=DEFAULT_BEHIND, ahead=DEFAULT_AHEAD,
+                  trajectory=None) -> LineResult:
     """Run ``scenario`` over a line of any length (see the module docstring).
 
     ``scenario.track`` is the segment (its layout sets the line's slab joints:
@@ -178,27 +223,28 @@ def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_
     the run reaches. ``duration`` (s) is rounded up to whole hops; series are
     saved every ``save_every`` steps (20: 500 Hz at the default step).
     Kinematics, ``dt`` and the layout must be concrete.
+
+    ``trajectory=(t, x)`` (numpy arrays; s from the run's start, m of line) gives
+    the leading wheelset's motion instead of the scenario's ``x0``, ``speed``,
+    ``acceleration`` and ``jerk``: a speed profile of any shape (a planned or
+    measured run). Within each hop the motion is the cubic through the
+    trajectory's positions and speeds at the hop's ends (speeds by second-order
+    finite differences, positions between samples by cubic Hermite interpolation:
+    a motion quadratic in time is followed exactly); ``t`` must cover the run's
+    whole hops.
     """
     if not jax.config.jax_enable_x64:
         # line coordinates of kilometres in float32 lose centimetres (6 cm at 1000 km)
         raise ValueError("simulate_line needs float64: call jax.config.update("
                          "'jax_enable_x64', True) first")
-    track, vehicle = scenario.track, scenario.vehicle
+    track = scenario.track
     modes = track.default_modes() if modes is None else modes
-    concrete = [_concrete(v) for v in (scenario.x0, scenario.speed, scenario.acceleration,
-                                       scenario.jerk)]
-    if any(v is None for v in concrete):
-        raise ValueError("simulate_line needs concrete x0, speed, acceleration and jerk "
-                         "(they place the segment)")
-    x0, speed, acc, jerk = (float(v) for v in concrete)
-    rear = -float(np.min(np.asarray(vehicle.wheel_offsets())))
-    plan = _schedule(track, rear, x0=x0, speed=speed, acceleration=acc, jerk=jerk, dt=float(dt),
-                     duration=float(duration), hop=float(hop), save_every=int(save_every),
-                     behind=float(behind), ahead=float(ahead))
+    plan = _plan(scenario, duration=duration, dt=dt, hop=hop, save_every=save_every,
+                 behind=behind, ahead=ahead, trajectory=trajectory)
     _check_reach(scenario, _reach(track, plan))
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     first = _hop_scenario(scenario, plan.offsets[0], plan.x_local[0], plan.speed[0],
-                          plan.acceleration[0])
+                          plan.acceleration[0], plan.jerk[0])
     X0, start_result = _start(first, modes=modes)
     check_time_step(first, modes=modes, dt=float(dt), X0=X0)
     L = float(track.length)
@@ -206,7 +252,7 @@ def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_
     P_r = np.stack([_sine_shift(tm_counts[0], L, s * track.slab_period) for s in plan.shifts])
     P_b = np.stack([_sine_shift(tm_counts[1], L, s * track.slab_period) for s in plan.shifts])
     hops = (jnp.asarray(plan.offsets), jnp.asarray(plan.moves), jnp.asarray(plan.x_local),
-            jnp.asarray(plan.speed), jnp.asarray(plan.acceleration))
+            jnp.asarray(plan.speed), jnp.asarray(plan.acceleration), jnp.asarray(plan.jerk))
     out = _run_line(scenario, X0, hops, jnp.asarray(P_r), jnp.asarray(P_b),
                     jnp.asarray(plan.shifts), modes=modes, dt=float(dt),
                     hop_steps=plan.hop_steps, save_every=int(save_every))
@@ -229,11 +275,11 @@ def _check_reach(scenario, reach):
                              f"segments cover [{lo:g}, {hi:g}] m; sample it over that stretch")
 
 
-def _hop_scenario(scenario, offset, x_local, speed, acceleration):
+def _hop_scenario(scenario, offset, x_local, speed, acceleration, jerk):
     irr = scenario.irregularity
     return scenario.replace(settlement=_Shifted(scenario.settlement, offset),
                             irregularity=None if irr is None else _Shifted(irr, offset),
-                            x0=x_local, speed=speed, acceleration=acceleration)
+                            x0=x_local, speed=speed, acceleration=acceleration, jerk=jerk)
 
 
 @functools.partial(jax.jit, static_argnames=("modes",))
@@ -254,9 +300,9 @@ def _hand_over(tm, X, moved_slabs, P_r, P_b):
 
 @functools.partial(jax.jit, static_argnames=("modes", "dt", "hop_steps", "save_every"))
 def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, save_every):
-    offsets, moves, x_local, speed, acceleration = hops
-    first = _Model(_hop_scenario(scenario, offsets[0], x_local[0], speed[0], acceleration[0]),
-                   modes, dt)
+    offsets, moves, x_local, speed, acceleration, jerk = hops
+    first = _Model(_hop_scenario(scenario, offsets[0], x_local[0], speed[0], acceleration[0],
+                                 jerk[0]), modes, dt)
     S0, _ = first.track_at_rest()
     A0 = first.accel(X0, jnp.zeros_like(X0), 0)[0]
     nt = first.n_track
@@ -264,8 +310,8 @@ def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, sav
 
     def hop(carry, xs):
         X, V, A, S_old = carry
-        offset, move, x_l, v, a = xs
-        model = _Model(_hop_scenario(scenario, offset, x_l, v, a), modes, dt)
+        offset, move, x_l, v, a, j = xs
+        model = _Model(_hop_scenario(scenario, offset, x_l, v, a, j), modes, dt)
         S_new, result = model.track_at_rest()
         moved = shifts[move]
         track = _hand_over(model.tm, (X[:nt] - S_old, V[:nt], A[:nt]), moved, P_r[move],
@@ -294,36 +340,54 @@ def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, sav
 
 
 def line_reach(scenario, *, duration, dt=DEFAULT_DT, hop=DEFAULT_HOP, save_every=20,
-               behind=DEFAULT_BEHIND, ahead=DEFAULT_AHEAD):
+               behind=DEFAULT_BEHIND, ahead=DEFAULT_AHEAD, trajectory=None):
     """(lo, hi) m of line the run's segments cover: where its irregularity must be sampled."""
-    track = scenario.track
+    return _reach(scenario.track, _plan(scenario, duration=duration, dt=dt, hop=hop,
+                                        save_every=save_every, behind=behind, ahead=ahead,
+                                        trajectory=trajectory))
+
+
+def _plan(scenario, *, duration, dt, hop, save_every, behind, ahead, trajectory):
+    if trajectory is None:
+        concrete = [_concrete(v) for v in (scenario.x0, scenario.speed, scenario.acceleration,
+                                           scenario.jerk)]
+        if any(v is None for v in concrete):
+            raise ValueError("simulate_line needs concrete x0, speed, acceleration and jerk "
+                             "(they place the segment)")
+        x0, speed, acc, jerk = (float(v) for v in concrete)
+    else:
+        x0 = speed = 1.0  # unused: the trajectory gives the motion
+        acc = jerk = 0.0
     rear = -float(np.min(np.asarray(scenario.vehicle.wheel_offsets())))
-    plan = _schedule(track, rear, x0=float(scenario.x0), speed=float(scenario.speed),
-                     acceleration=float(scenario.acceleration), jerk=float(scenario.jerk),
+    return _schedule(scenario.track, rear, x0=x0, speed=speed, acceleration=acc, jerk=jerk,
                      dt=float(dt), duration=float(duration), hop=float(hop),
-                     save_every=int(save_every), behind=float(behind), ahead=float(ahead))
-    return _reach(track, plan)
+                     save_every=int(save_every), behind=float(behind), ahead=float(ahead),
+                     trajectory=trajectory)
 
 
 def _reach(track, plan):
     return float(plan.offsets[0] + track.x_start), float(plan.offsets[-1] + track.x_end)
 
 
-def synthesize_line(settlement, *, speed, length, x0, key=None, rate=500.0, noise=0.0,
-                    irregularity=None, track=None, vehicle=None, modes=None, dt=DEFAULT_DT,
-                    contact=None, sensor_offset=0.0, acceleration=0.0,
-                    lead_in=DEFAULT_LEAD_IN, irregularity_key=None):
+def synthesize_line(settlement, *, speed=None, length=None, x0=None, key=None, rate=500.0,
+                    noise=0.0, irregularity=None, track=None, vehicle=None, modes=None,
+                    dt=DEFAULT_DT, contact=None, sensor_offset=0.0, acceleration=0.0,
+                    lead_in=DEFAULT_LEAD_IN, irregularity_key=None, trajectory=None):
     """A synthetic record over ``length`` m of line from one continuous line run.
 
     ``x0`` (m) is the leading wheelset at the first sample and ``speed`` (m/s) its
     speed there; ``acceleration`` (m/s^2, negative: braking) is constant over the
-    run, lead-in included. The run starts ``lead_in`` m earlier (rounded to whole
-    samples; the start from rest on an irregular rail is a transient that dies
-    out within it). ``irregularity`` (in line coordinates) must cover
-    ``line_reach`` of the run; or ``irregularity_key`` (a PRNG key) samples the
-    Chinese high-speed PSD (``sample_irregularity``) over exactly that. ``rate`` (Hz) must divide the step rate ``1/dt``;
-    noise as in ``inverse.synthesize`` (a fraction of the clean signal's RMS).
-    The record has positions (``position_m``: the leading wheelset).
+    run, lead-in included. Or ``trajectory=(t, x)`` (s, m of line; numpy arrays)
+    gives the leading wheelset's positions over the record, a speed profile of any
+    shape (``simulate_line``), in place of those four: the record runs from
+    ``t[0]`` to ``t[-1]``. The run starts ``lead_in`` m earlier (rounded to whole
+    samples; at the first sample's speed, held constant, with a trajectory; the start
+    from rest on an irregular rail is a transient that dies out within it).
+    ``irregularity`` (in line coordinates) must cover ``line_reach`` of the run; or
+    ``irregularity_key`` (a PRNG key) samples the Chinese high-speed PSD
+    (``sample_irregularity``) over exactly that. ``rate`` (Hz) must divide the step
+    rate ``1/dt``; noise as in ``inverse.synthesize`` (a fraction of the clean
+    signal's RMS). The record has positions (``position_m``: the leading wheelset).
     """
     from .contact import ExactContact
     from .record import Record
@@ -331,8 +395,6 @@ def synthesize_line(settlement, *, speed, length, x0, key=None, rate=500.0, nois
     from .track import Track
     from .vehicle import Vehicle
 
-    check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
-    check_range("length", length, 0.0, lo_open=True, unit="m")
     check_range("noise", noise, 0.0, unit="(fraction of the signal RMS)")
     check_range("lead_in", lead_in, 0.0, unit="m")
     check_range("rate", rate, 0.0, lo_open=True, unit="Hz")
@@ -341,12 +403,30 @@ def synthesize_line(settlement, *, speed, length, x0, key=None, rate=500.0, nois
         raise ValueError(f"rate: a line record is sampled every whole number of steps; "
                          f"1/(rate dt) = {1.0 / (rate * dt):g} with dt = {dt:g} s; choose "
                          "rate = 1/(k dt)")
-    acc = float(acceleration)
-    disc = speed**2 + 2.0 * acc * length
-    if disc <= 0.0:
-        raise ValueError(f"acceleration = {acc:g} m/s^2: the train would stop within the "
-                         f"{length:g} m of the record")
-    t_rec = length / speed if acc == 0.0 else (math.sqrt(disc) - speed) / acc
+    run = None
+    if trajectory is not None:
+        given = [name for name, value in (("speed", speed), ("length", length), ("x0", x0))
+                 if value is not None] + (["acceleration"] if acceleration else [])
+        if given:
+            raise ValueError(f"trajectory gives the motion: leave out {', '.join(given)}")
+        tt, xx = _checked_trajectory(trajectory)
+        t_first = float(tt[0])
+        tt = tt - t_first
+        x0 = float(xx[0])
+        speed = float(_hermite(np.zeros(1), tt, xx)[1][0])
+        acc, t_rec = 0.0, float(tt[-1])
+    else:
+        for name, value in (("speed", speed), ("length", length), ("x0", x0)):
+            if value is None:
+                raise ValueError(f"{name}: give speed, length and x0 (or a trajectory)")
+        check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
+        check_range("length", length, 0.0, lo_open=True, unit="m")
+        acc, t_first = float(acceleration), 0.0
+        disc = speed**2 + 2.0 * acc * length
+        if disc <= 0.0:
+            raise ValueError(f"acceleration = {acc:g} m/s^2: the train would stop within the "
+                             f"{length:g} m of the record")
+        t_rec = length / speed if acc == 0.0 else (math.sqrt(disc) - speed) / acc
     n_lead = int(round(lead_in / speed * rate))
     t_lead = n_lead / rate
     v_start = speed - acc * t_lead
@@ -354,19 +434,31 @@ def synthesize_line(settlement, *, speed, length, x0, key=None, rate=500.0, nois
         raise ValueError(f"lead_in: with acceleration {acc:g} m/s^2 the train would have to "
                          f"start from rest or reverse {lead_in:g} m before x0")
     n = int(math.floor(t_rec * rate + 1e-9)) + 1
+    duration = (n_lead + n) / rate
+    if trajectory is not None:
+        # the lead-in at the first speed before it, and past its end the last speed held
+        # for the run's rounding up to whole hops
+        step = float(np.median(np.diff(tt)))
+        before = -t_lead + step * np.arange(int(math.ceil(t_lead / step - 1e-6)))
+        v_end = float(_hermite(tt[-1:], tt, xx)[1][0])
+        after = tt[-1] + step * np.arange(1, int(math.ceil((DEFAULT_HOP + 2.0 / rate) / step))
+                                          + 2)
+        run = (np.concatenate([before, tt, after]) + t_lead,
+               np.concatenate([x0 + speed * before, xx, xx[-1] + v_end * (after - tt[-1])]))
     scenario = Scenario(track=Track() if track is None else track,
                         vehicle=Vehicle() if vehicle is None else vehicle,
                         settlement=settlement, speed=v_start,
                         contact=ExactContact() if contact is None else contact,
                         irregularity=irregularity,
                         x0=x0 - _travel(v_start, acc, 0.0, t_lead), acceleration=acc)
-    duration = (n_lead + n) / rate
     if irregularity_key is not None:
         if irregularity is not None:
             raise ValueError("give irregularity or irregularity_key, not both")
-        lo, hi = line_reach(scenario, duration=duration, dt=dt, save_every=save_every)
+        lo, hi = line_reach(scenario, duration=duration, dt=dt, save_every=save_every,
+                            trajectory=run)
         scenario = scenario.replace(irregularity=sample_irregularity(irregularity_key, lo, hi))
-    r = simulate_line(scenario, duration=duration, modes=modes, dt=dt, save_every=save_every)
+    r = simulate_line(scenario, duration=duration, modes=modes, dt=dt, save_every=save_every,
+                      trajectory=run)
     clean = np.asarray(r.carbody_acc + sensor_offset * r.carbody_pitch_acc)[n_lead:n_lead + n]
     if noise > 0.0:
         if key is None:
@@ -374,5 +466,18 @@ def synthesize_line(settlement, *, speed, length, x0, key=None, rate=500.0, nois
         sigma = noise * float(np.sqrt(np.mean(clean**2)))
         clean = clean + sigma * np.asarray(jax.random.normal(key, (n,), dtype=clean.dtype))
     t = np.arange(n) / rate
-    return Record(time=t, acc=clean, position=x0 + _travel(speed, acc, 0.0, t),
+    position = (x0 + _travel(speed, acc, 0.0, t) if run is None
+                else np.asarray(r.wheel_x[n_lead:n_lead + n, 0]))
+    return Record(time=t_first + t, acc=clean, position=position,
                   source="synthetic line record")
+
+
+def _checked_trajectory(trajectory):
+    tt, xx = (np.asarray(a, float) for a in trajectory)
+    if tt.ndim != 1 or tt.shape != xx.shape or tt.size < 2:
+        raise ValueError("trajectory: (t, x) must be two 1-D arrays of the same length >= 2")
+    if not (np.all(np.isfinite(tt)) and np.all(np.isfinite(xx))):
+        raise ValueError("trajectory: t and x must be finite")
+    if np.any(np.diff(tt) <= 0.0) or np.any(np.diff(xx) <= 0.0):
+        raise ValueError("trajectory: t and x must both increase (the train runs forward)")
+    return tt, xx

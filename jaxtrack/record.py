@@ -16,11 +16,12 @@ import pathlib
 
 import numpy as np
 
-__all__ = ["Record", "read_record", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
+__all__ = ["Record", "read_record", "read_trajectory", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
            "MAX_POSITION_DEVIATION", "MAX_STEP_RATIO"]
 
 REQUIRED_COLUMNS = ("time_s", "carbody_acc_m_s2")
 OPTIONAL_COLUMNS = ("position_m",)
+TRAJECTORY_COLUMNS = ("time_s", "position_m")  # a speed profile (jaxtrack synth --positions)
 # A fit needs the passage itself sampled, not a handful of points: 20 samples is
 # well under any real record (a 500 Hz accelerometer gives 20 samples in 40 ms).
 MIN_SAMPLES = 20
@@ -159,10 +160,34 @@ def _check_series(time, acc, position, source):
 
 def read_record(path) -> Record:
     """Read and check a record CSV (header row, then one sample per row)."""
+    cols, source = _read_columns(path, REQUIRED_COLUMNS, OPTIONAL_COLUMNS, "record")
+    return Record(time=np.asarray(cols["time_s"]), acc=np.asarray(cols["carbody_acc_m_s2"]),
+                  position=np.asarray(cols["position_m"]) if "position_m" in cols else None,
+                  source=source)
+
+
+def read_trajectory(path):
+    """``(t, x)``: a speed profile's CSV (``time_s``, ``position_m`` of the leading wheelset),
+    checked: at least two rows, finite, both columns increasing."""
+    cols, source = _read_columns(path, TRAJECTORY_COLUMNS, (), "trajectory")
+    t, x = np.asarray(cols["time_s"]), np.asarray(cols["position_m"])
+    if t.size < 2:
+        raise ValueError(f"{source}: a trajectory needs at least two rows; got {t.size}")
+    for name, arr in (("time_s", t), ("position_m", x)):
+        bad = np.flatnonzero(np.diff(arr) <= 0.0)
+        if bad.size:
+            row = int(bad[0]) + 1
+            raise ValueError(f"{source}: {name} must increase (the train runs forward); row "
+                             f"{row + 2} ({arr[row]!r}) does not pass row {row + 1} "
+                             f"({arr[row - 1]!r})")
+    return t, x
+
+
+def _read_columns(path, required, optional, what):
     path = pathlib.Path(path)
     source = path.name
     if not path.is_file():
-        raise ValueError(f"record file {str(path)!r} does not exist")
+        raise ValueError(f"{what} file {str(path)!r} does not exist")
     try:
         # utf-8-sig: spreadsheet exports often start with a byte-order mark
         with open(path, newline="", encoding="utf-8-sig") as fh:
@@ -174,18 +199,18 @@ def read_record(path) -> Record:
         rows.pop()  # blank lines at the end of the file hold no samples
     if not rows:
         raise ValueError(f"{source} is empty; it needs a header with the columns "
-                         f"{', '.join(REQUIRED_COLUMNS)}")
+                         f"{', '.join(required)}")
     header = [h.strip() for h in rows[0]]
-    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    missing = [c for c in required if c not in header]
     if missing:
+        also = f" (optionally {', '.join(optional)})" if optional else ""
         raise ValueError(f"{source} is missing the column(s) {', '.join(missing)}; its header is "
                          f"{', '.join(header) or '(empty)'}, and it needs "
-                         f"{', '.join(REQUIRED_COLUMNS)} (optionally {OPTIONAL_COLUMNS[0]})")
-    dup = sorted({h for h in header if header.count(h) > 1 and h in REQUIRED_COLUMNS
-                  + OPTIONAL_COLUMNS})
+                         f"{', '.join(required)}{also}")
+    dup = sorted({h for h in header if header.count(h) > 1 and h in required + optional})
     if dup:
         raise ValueError(f"{source}: the column(s) {', '.join(dup)} appear more than once")
-    wanted = [c for c in REQUIRED_COLUMNS + OPTIONAL_COLUMNS if c in header]
+    wanted = [c for c in required + optional if c in header]
     cols = {c: [] for c in wanted}
     for i, row in enumerate(rows[1:], start=2):
         if not any(cell.strip() for cell in row):
@@ -203,9 +228,7 @@ def read_record(path) -> Record:
             if not math.isfinite(value):
                 raise ValueError(f"{source}: row {i}, column {c} must be finite; got {cell!r}")
             cols[c].append(value)
-    return Record(time=np.asarray(cols["time_s"]), acc=np.asarray(cols["carbody_acc_m_s2"]),
-                  position=np.asarray(cols["position_m"]) if "position_m" in cols else None,
-                  source=source)
+    return cols, source
 
 
 def write_record(path, record: Record) -> None:
