@@ -753,7 +753,8 @@ def main(argv=None) -> int:
     p.add_argument("record", help="CSV with time_s, carbody_acc_m_s2 and position_m (required "
                                   "here), uniformly sampled, any length")
     p.add_argument("--profile", default="cosine",
-                   help="profile each detection is fitted with: cosine (default) or cosines:K")
+                   help="profile each detection is fitted with: cosine (default), cosines:K or "
+                        "free (nodal depths over twice its template's wavelength)")
     p.add_argument("--false-alarm-per-km", type=float, default=DEFAULT_FALSE_ALARM_RATE,
                    help="false detections per km of settlement-free line the threshold allows "
                         f"(default {DEFAULT_FALSE_ALARM_RATE:g})")

@@ -88,7 +88,7 @@ from .noise import (
 )
 from .record import MAX_STEP_RATIO, Record
 from .scenario import Scenario
-from .settlement import CosineSettlement, SettlementSum, UniformSettlement
+from .settlement import CosineSettlement, FreeFormSettlement, SettlementSum, UniformSettlement
 from .track import Track
 from .vehicle import Vehicle
 
@@ -373,7 +373,9 @@ def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
     template grid. ``false_alarm_rate``: false detections per km of
     settlement-free line the threshold allows; ``calibration_km`` km of
     settlement-free records set it (``key``, a PRNG key, draws them). ``profile``:
-    ``"cosine"`` or ``"cosines:K"`` for the fits; ``fit_detections=False`` stops
+    ``"cosine"``, ``"cosines:K"`` or ``"free"`` (nodal depths over twice the
+    template's wavelength; the columns are its deepest depth, depth-weighted centre
+    and twice its width at half depth) for the fits; ``fit_detections=False`` stops
     after detection.
     """
     t_all = time.perf_counter()
@@ -671,8 +673,11 @@ def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
 
 
 def _profile_count(profile):
+    """Cosines per detection's fit; 0 for the free form."""
     if profile == "cosine":
         return 1
+    if profile == "free":
+        return 0
     if isinstance(profile, str) and profile.startswith("cosines:"):
         try:
             k = int(profile.split(":", 1)[1])
@@ -680,7 +685,8 @@ def _profile_count(profile):
             k = 0
         if k >= 1:
             return k
-    raise ValueError(f"profile must be 'cosine' or 'cosines:K' (K >= 1 whole); got {profile!r}")
+    raise ValueError(f"profile must be 'cosine', 'cosines:K' (K >= 1 whole) or 'free'; got "
+                     f"{profile!r}")
 
 
 def _threshold(heights_per_km, rate):
@@ -710,7 +716,7 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
     moved by whole slabs and cut to a whole number of ``FIT_QUANTUM`` samples, so that
     windows share a few layouts, each compiled once."""
     from .inverse import fit
-    from .profiles import CosineProfile
+    from .profiles import CosineProfile, FreeProfile
 
     centre, wave = row["centre_m"], row["wavelength_m"]
     x = record.position
@@ -729,6 +735,17 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
     noise = NoiseModel.from_spectrum(window.elapsed, *spectrum,
                                      info={"psd": "Chinese high-speed ballastless, vertical "
                                                   "(paper Eq. 20)", "from": "scan"})
+    if count == 0:
+        # nodes over twice the template's wavelength: room for a settlement up to ~twice as
+        # long, started from the template's cosine
+        lo, hi = exp.coverage
+        prof = FreeProfile((max(lo, centre - shift - wave), min(hi, centre - shift + wave)))
+        start = np.asarray(CosineSettlement(
+            min(max(row["amplitude_mm"] * 1e-3, 1e-4), 0.05), wave, centre - shift)(
+            jnp.asarray(prof.nodes)))
+        result = fit(exp, prof, start=start, noise=noise, ftol=FIT_FTOL,
+                     max_rejections=FIT_MAX_REJECTIONS, progress=None)
+        return DetectionFit(result, first, shift)
     prof = CosineProfile(exp.coverage, count=count)
     start = None
     if count == 1:
@@ -763,16 +780,66 @@ def _window_experiment(record, first, n, shift, **model):
 
 
 def _level(settlement):
-    """The same profile at zero amplitude (cosines, or sums of them)."""
+    """The same profile at zero amplitude (cosines, sums of them, or the free form)."""
     if isinstance(settlement, SettlementSum):
         return SettlementSum(tuple(_level(p) for p in settlement.parts))
+    if isinstance(settlement, FreeFormSettlement):
+        return dataclasses.replace(settlement, values=0.0 * settlement.values)
     return dataclasses.replace(settlement, amplitude=0.0 * settlement.amplitude)
+
+
+def _free_summary(nodes, depths):
+    """(deepest depth, centre, equivalent wavelength) of nodal depths (m): the centre is the
+    depth-weighted mean position of the settled nodes, the wavelength twice the width at
+    half the deepest depth (a cosine's own wavelength), the profile piecewise linear and
+    zero one node beyond the first and last."""
+    h = nodes[1] - nodes[0]
+    x = np.concatenate([[nodes[0] - h], nodes, [nodes[-1] + h]])
+    z = np.concatenate([[0.0], depths, [0.0]])
+    k = int(np.argmax(z))
+    top = z[k]
+    if top <= 0.0:  # no settlement at all (heave everywhere): no width to speak of
+        return float(top), float(x[k]), 0.0
+    pos = np.clip(z, 0.0, None)
+    centre = float(np.sum(x * pos) / np.sum(pos))
+    half = 0.5 * top
+
+    def crossing(step):
+        j = k
+        while 0 < j < z.size - 1 and z[j + step] > half:
+            j += step
+        a, b = z[j], z[j + step]
+        return x[j] + step * h * (a - half) / (a - b)
+
+    return float(top), centre, float(2.0 * (crossing(1) - crossing(-1)))
+
+
+def _free_columns(result, shift):
+    """The free form's summary columns and their linearised standard deviations
+    (the fit's covariance of the nodal depths through the summary's finite-difference
+    Jacobian)."""
+    p, C = np.asarray(result.params), np.asarray(result.cov)
+    nodes = np.asarray(result.profile.nodes)
+    base = np.array(_free_summary(nodes, p))
+    eps = 1e-6 * max(float(np.max(np.abs(p))), 1e-4)
+    J = np.empty((3, p.size))
+    for i in range(p.size):
+        d = np.zeros(p.size)
+        d[i] = eps
+        J[:, i] = (np.array(_free_summary(nodes, p + d))
+                   - np.array(_free_summary(nodes, p - d))) / (2 * eps)
+    sd = np.sqrt(np.clip(np.einsum("ki,ij,kj->k", J, C, J), 0.0, None))
+    return {"amplitude_mm": 1e3 * base[0], "amplitude_mm_std": 1e3 * sd[0],
+            "wavelength_m": base[2], "wavelength_m_std": sd[2],
+            "centre_m": base[1] + shift, "centre_m_std": sd[1]}
 
 
 def _fitted_columns(result, shift):
     p, sd = np.asarray(result.params), np.asarray(result.std)
     out = {}
-    if p.size == 3:
+    if isinstance(result.settlement, FreeFormSettlement):
+        out.update(_free_columns(result, shift))
+    elif p.size == 3:
         out.update(amplitude_mm=1e3 * p[0], amplitude_mm_std=1e3 * sd[0], wavelength_m=p[1],
                    wavelength_m_std=sd[1], centre_m=p[2] + shift, centre_m_std=sd[2])
     else:  # several cosines in one detection: the largest one's columns, the rest in fits
