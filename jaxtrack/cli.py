@@ -101,7 +101,7 @@ def _add_vehicle_arg(p):
 
     p.add_argument("--vehicle", choices=tuple(VEHICLES), default="crh3",
                    help="vehicle preset: crh3 (default; Table 1 with Cpz and Csz exchanged, "
-                        "see the README) or crh3-table1 (Table 1's dampers as printed)")
+                        "see docs/validation.md) or crh3-table1 (Table 1's dampers as printed)")
 
 
 def _add_cars_arg(p):
@@ -247,7 +247,7 @@ def _cmd_run(args) -> int:
             subgrade_field_kN=1e-3 * np.asarray(r.subgrade_field),
         )
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    # what the paper reads off its Figs. 12(a) and 13, for the README's comparison
+    # what the paper reads off its Figs. 12(a) and 13, for the docs' comparison (docs/validation.md)
     (out / "leading_wheel.json").write_text(json.dumps(leading, indent=2) + "\n")
     lo, hi = (float(v) for v in settlement.section)
     window = (lo - 15.0, hi + 15.0)

@@ -25,7 +25,7 @@ __all__ = ["ModeCounts", "MirroredSines", "free_free_roots", "free_free_shapes",
 
 # Shortest modal wavelength kept in the rail: twice the fastener spacing, so the
 # rail can bend between fasteners (Zhai's usual choice: modes up to the number
-# of sleeper/fastener bays). Convergence study: README and tests/test_dynamics.py.
+# of sleeper/fastener bays). Convergence study: docs/model.md and tests/test_dynamics.py.
 DEFAULT_RAIL_WAVELENGTH = 1.25  # m
 # The base is 17x stiffer than the rail and carries no point load; bending
 # shorter than a few metres is not excited.

@@ -37,7 +37,7 @@ DEFAULT_WAVELENGTH_RANGE = (3.0, 40.0)  # m
 AMPLITUDE_SCALE = 0.010  # m
 # The multi-start grid's amplitude: the middle of the paper's 0-20 mm range. fit judges
 # each start at its best scale from a tenth to ten times this (inverse._grid_losses),
-# so one value stands for the range. On the paper's example (README, "Inverse solver")
+# so one value stands for the range. On the paper's example (docs/inverse.md)
 # 4 and 16 mm, at twice the cost, ranked the best three shapes the same; one amplitude
 # judged as given (unscaled) would have started at the wrong wavelength (14 m, not 8.5).
 DEFAULT_GRID_AMPLITUDES = (0.008,)  # m
@@ -47,7 +47,7 @@ _FLOOR = 1e-6
 # car body can resolve at any speed of interest (it filters above ~20 Hz).
 DEFAULT_NODE_SPACING = 1.0  # m
 # Weight (m) of the curvature penalty alpha * int Z''(x)^2 dx. On the two-bump twin
-# experiment (README, "Inverse solver") 30, 100 and 300 m gave profile errors of
+# experiment (docs/inverse.md) 30, 100 and 300 m gave profile errors of
 # 5.7, 6.4 and 7.1 % of the peak (at a loss tolerance of 1e-9); 30 m needed over 200
 # L-BFGS iterations, 100 m about 100 (about 70 at the default tolerance).
 DEFAULT_SMOOTHNESS = 100.0  # m

@@ -4,7 +4,7 @@ Three layers: a continuous rail on discrete fasteners, free-free slabs that are
 not connected to each other, and one continuous concrete base, joined by
 fastener and CA-mortar spring-dampers and resting on a tensionless Winkler
 subgrade. Values the paper does not give are named defaults; ``ASSUMED``
-lists each with its source, and the README repeats the table.
+lists each with its source, and docs/model.md repeats the table.
 """
 
 from __future__ import annotations

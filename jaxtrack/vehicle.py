@@ -5,8 +5,7 @@ of freedom and their masses, the wheel offsets, the accelerations given the
 wheel-rail forces (Eq. 9), the static state on given wheel seats, and where
 the read-outs (car-body bounce and pitch, bogies, wheels) sit in the state.
 ``Vehicle`` is the paper's 10-DOF half car; ``Train`` couples N of them only
-through the track, which is the worked example of a new vehicle (README,
-"Extending jaxtrack").
+through the track, which is the worked example of a new vehicle (docs/extending.md).
 """
 
 from __future__ import annotations
@@ -109,7 +108,7 @@ class Vehicle(AbstractVehicle):
       N s/m per axle box) the bogie bounce mode has a damping ratio of about
       3.2 and the bogies reach ~3 g over the paper's 10 mm settlement;
       exchanged (Cpz = 1.96e4, Csz = 1.96e5) the model gives the paper's
-      car-body acceleration and peak wheel force (README, "Dynamic results").
+      car-body acceleration and peak wheel force (docs/validation.md).
       ``Vehicle.crh3_table1()`` keeps Table 1 as printed (mass still corrected).
 
     One primary spring-damper per wheel and one secondary per bogie side.

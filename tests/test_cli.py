@@ -70,7 +70,7 @@ def test_run_command_writes_summary_and_series(tmp_path):
                  "fig13_rail_displacement", "fig14_force_maps"):
         assert (out / f"{name}.png").stat().st_size > 10_000
     # Table 1's dampers as printed: the same keys, the over-damped primary suspension
-    # lets less of the settlement through to the car body (README: 0.31 against 0.67 m/s^2)
+    # lets less of the settlement through to the car body (docs/validation.md: 0.31 against 0.67 m/s^2)
     other = tmp_path / "table1"
     assert main(["run", "--vehicle", "crh3-table1", "--out", str(other)]) == 0
     printed = json.loads((other / "summary.json").read_text())

@@ -1,24 +1,33 @@
+"""The README's two commands, the documentation site (built strictly, its reference
+covering the public API) and every assumed default documented in it."""
+
 import dataclasses
+import os
 import pathlib
+import subprocess
+import sys
 
 import jaxtrack as jt
 from jaxtrack.track import ASSUMED
 
-README = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
+ROOT = pathlib.Path(__file__).parents[1]
+README = (ROOT / "README.md").read_text()
+# the manual: the README's landing page and the site's pages
+DOCS = README + "".join(p.read_text() for p in sorted((ROOT / "docs").glob("*.md")))
 
 
 def test_every_assumed_track_default_is_a_field_and_documented():
     fields = {f.name: f.default for f in dataclasses.fields(jt.Track)}
     for name in ASSUMED:
         assert name in fields, name
-        assert f"`Track.{name}`" in README or name == "g", name
+        assert f"`Track.{name}`" in DOCS or name == "g", name
 
 
 def test_readme_starts_with_the_two_commands():
     blocks = README.split("```bash")[1:3]
     assert "jaxtrack" in blocks[0] and "pip install" in blocks[0]
     test_cmd = blocks[1].split("```")[0].strip()
-    ci = (pathlib.Path(__file__).parents[1] / ".ci" / "run").read_text()
+    ci = (ROOT / ".ci" / "run").read_text()
     assert test_cmd in ci.splitlines()
 
 
@@ -28,12 +37,12 @@ def test_line_and_scan_defaults_are_documented():
     line, scan = (importlib.import_module(f"jaxtrack.{m}") for m in ("line", "scan"))
     for mod, names in ((line, ("DEFAULT_HOP", "DEFAULT_BEHIND", "DEFAULT_AHEAD", "DEFAULT_LEAD_IN")),
                        (scan, ("TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "DEFAULT_WAVELENGTHS",
-                               "SPEED_BIN", "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM",
+                               "SPEED_BIN", "NOISE_SPEED_BIN", "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM",
                                "TEMPLATE_ERROR", "SCAN_SLABS", "FIT_LEAD", "FIT_TAIL",
                                "FIT_QUANTUM", "FIT_FTOL", "FIT_MAX_REJECTIONS"))):
         for name in names:
             assert hasattr(mod, name)
-            assert f"`{mod.__name__.split('.')[-1]}.{name}`" in README, name
+            assert f"`{mod.__name__.split('.')[-1]}.{name}`" in DOCS, name
 
 
 def test_inverse_defaults_are_documented():
@@ -43,7 +52,25 @@ def test_inverse_defaults_are_documented():
                       (profiles, "DEFAULT_SMOOTHNESS"), (inverse, "DEFAULT_RATE"),
                       (record, "MIN_SAMPLES"), (record, "MAX_POSITION_DEVIATION"),
                       (noise, "DEFAULT_IRREGULARITY_WAVELENGTHS"), (noise, "DEFAULT_N_FREQ"),
+                      (noise, "SPEED_RANGE_STEP"),
                       (inverse, "DEFAULT_GLS_ROUNDS"), (inverse, "DEFAULT_LM_STEPS"),
                       (profiles, "DEFAULT_GRID_AMPLITUDES"), (inverse, "START_DAMPING")):
         assert hasattr(mod, name)
-        assert f"{mod.__name__.split('.')[-1]}.{name}" in README, name
+        assert f"{mod.__name__.split('.')[-1]}.{name}" in DOCS, name
+
+
+def test_the_docs_build_strictly(tmp_path):
+    """``mkdocs build --strict``: a broken reference, a missing page or a name the API
+    reference cannot resolve fails it."""
+    out = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir",
+                          str(tmp_path / "site")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600, env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
+    assert out.returncode == 0, out.stderr[-4000:]
+    api = (tmp_path / "site" / "api" / "index.html").read_text()
+    assert "solve_static" in api and "Scenario" in api
+
+
+def test_the_reference_has_every_public_name():
+    text = (ROOT / "docs" / "api.md").read_text()
+    missing = [name for name in jt.__all__ if f"::: jaxtrack.{name}\n" not in text]
+    assert not missing, f"docs/api.md lacks {missing}"

@@ -33,7 +33,7 @@ def test_invalid_parameter_raises_under_jit_and_vmap():
                                           jt.CosineSettlement()).gap)(-1.9e8)
     # valid traced values run as before
     np.testing.assert_allclose(np.asarray(jax.jit(_static_gap)(0.01)),
-                               np.asarray(_static_gap(0.01)), atol=1e-10)  # ~1e-8 of 5 mm (README)
+                               np.asarray(_static_gap(0.01)), atol=1e-10)  # ~1e-8 of 5 mm (docs/model.md)
 
 
 def test_invalid_parameter_raises_in_the_dynamics_under_jit():

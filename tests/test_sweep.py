@@ -25,7 +25,7 @@ def small():
 
 def test_rows_equal_single_runs(small):
     """Tolerance 1e-7 relative: batched and single LAPACK solves round differently, and the
-    flexibility solve's round-off is ~1e-8 of the displacements (README)."""
+    flexibility solve's round-off is ~1e-8 of the displacements (docs/model.md)."""
     track = jt.Track().centred_on(70.0)
     for row in small.rows():
         s = jt.CosineSettlement(row["amplitude"], row["wavelength"], 70.0)
