@@ -34,7 +34,11 @@ plugins:
         python:
           paths: [.]
           options:
-            docstring_style: null
+            docstring_style: google
+            docstring_options:
+              # types live in the annotations (and units in the text); a documented
+              # parameter the signature lacks still fails the strict build
+              warn_missing_types: false
             show_source: false
             show_root_heading: true
             show_root_full_path: false

@@ -69,7 +69,7 @@ class DynamicResult:
     static_wheel_load: jnp.ndarray  # N
     result: jnp.ndarray  # RESULTS code of the initial state's contact iteration
     scenario: object  # the Scenario that was run
-    dt: float = static(DEFAULT_DT)
+    dt: float = static(DEFAULT_DT)  # s, the time step
 
 
 def simulate(
@@ -303,6 +303,15 @@ def check_time_step(scenario, *, modes, dt, X0=None):
     (track modes, suspension, subgrade in its contact state, Hertz springs at
     the static wheel load) and that mode's damping ratio zeta give the limit
     w_max dt <= zhai_stability_limit(zeta) (2.0 undamped).
+
+    Args:
+        scenario: the ``Scenario`` to be run.
+        modes: its modal resolution.
+        dt: s, the time step to check.
+        X0: its initial state (default: the static equilibrium, computed).
+
+    Raises:
+        ValueError: naming ``dt``, the limit and the mode that sets it.
     """
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     if X0 is None:

@@ -87,14 +87,14 @@ class Experiment:
     record: Record
     speed: float  # m/s
     x0: float  # m, leading wheelset at the first sample
-    track: Track
-    vehicle: Vehicle
-    modes: ModeCounts
-    dt: float
-    contact: object
+    track: Track  # the model's track
+    vehicle: Vehicle  # the model's vehicle
+    modes: ModeCounts  # its modal resolution
+    dt: float  # s, its time step
+    contact: object  # its subgrade law (a smooth one: the fit differentiates it)
     sensor_offset: float = 0.0
     band: tuple | None = None
-    irregularity: object = None
+    irregularity: object = None  # a known rail irregularity (m) the model runs over
     acceleration: float = 0.0  # m/s^2 of the leading wheelset at the first sample
     jerk: float = 0.0  # m/s^3
 
@@ -374,7 +374,7 @@ class _Static:
 class FitResult:
     """The optimum and how it was reached. ``params``, ``std``, ``cov`` in SI."""
 
-    profile: object
+    profile: object  # the AbstractProfile fitted
     params: np.ndarray
     std: np.ndarray
     cov: np.ndarray
@@ -382,15 +382,15 @@ class FitResult:
     data_loss: float  # mean(r^2) / mean(a_meas^2)
     residual_rms: float  # m/s^2
     iterations: int  # optimiser steps (LM, or Adam + L-BFGS; plus the GLS's LM steps)
-    converged: bool
-    reason: str
+    converged: bool  # the stopping rule was met (not max_iter)
+    reason: str  # which rule stopped it
     start: np.ndarray  # the chosen start (physical)
     grid: np.ndarray  # (n, n_params) multi-start points
     grid_loss: np.ndarray  # (n,)
     history: tuple  # ((iteration, phase, loss, max |grad|), ...) at the point each step left
     predicted: np.ndarray  # (n_samples,) m/s^2
-    measured: np.ndarray
-    seconds: float
+    measured: np.ndarray  # (n_samples,) m/s^2, as compared (band-passed with a band)
+    seconds: float  # wall time of the fit
     noise: object = None  # the NoiseModel with its estimated levels (None: white)
     white: object = None  # the least-squares stage's FitResult (correlated noise only)
     method: str = "lm"  # the least-squares stage's optimiser
@@ -457,6 +457,14 @@ def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
     round to have converged. With several passes, ``predicted`` and
     ``measured`` are tuples (one array per pass) and ``noise`` a tuple of
     models.
+
+    ``adam_lr`` is the Adam stage's learning rate (on the unconstrained
+    parameters); ``progress`` is called with a line per stage (None: silent).
+
+    Returns:
+        A ``FitResult``: the optimum (SI), its standard deviations and covariance
+        (Gauss-Newton at the optimum, under the noise model), the loss and its
+        history, measured and predicted records, the noise model with its levels.
     """
     from .noise import NoiseModel, noise_model_for
 
@@ -1008,6 +1016,28 @@ def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rat
     of about 100 m lets it die out. The track must reach back that far.
     ``acceleration`` (m/s^2, negative: braking) is constant over the whole run,
     lead-in included; ``speed`` is the speed at ``x0``.
+
+    Args:
+        settlement: the settlement profile the record is made over.
+        speed: m/s at ``x0``.
+        key: a PRNG key for the noise (needed when ``noise > 0``).
+        x0: m, the leading wheelset at the first sample.
+        duration: s (default above).
+        rate: Hz, the sampling rate.
+        noise: the noise's standard deviation as a fraction of the clean RMS.
+        irregularity: a rail irregularity profile (m), or None.
+        track: default ``Track()``.
+        vehicle: default ``Vehicle()``.
+        modes: the modal resolution (default ``track.default_modes()``).
+        dt: s, the time step.
+        contact: the subgrade law (default ``ExactContact()``).
+        sensor_offset: m, forward + of the car-body centre, where the accelerometer sits.
+        with_position: give the record its ``position_m`` column.
+        lead_in: m run before ``x0``.
+        acceleration: m/s^2, constant.
+
+    Returns:
+        A ``Record`` (``time_s`` from 0, ``carbody_acc_m_s2``, ``position_m``).
     """
     track = Track() if track is None else track
     vehicle = Vehicle() if vehicle is None else vehicle

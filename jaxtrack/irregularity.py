@@ -28,9 +28,9 @@ def chinese_hsr_psd(f):
 class Irregularity:
     """A profile (m, positive downward = a dip in the rail) on a uniform grid."""
 
-    values: jnp.ndarray
-    x0: float = static(0.0)
-    dx: float = static(0.025)
+    values: jnp.ndarray  # (n,) m at x0 + k dx
+    x0: float = static(0.0)  # m, the first sample's position
+    dx: float = static(0.025)  # m, the sample spacing
 
     def __call__(self, x):
         grid = self.x0 + self.dx * jnp.arange(jnp.shape(self.values)[-1])
@@ -42,7 +42,7 @@ class IrregularitySum:
     """The sum of several rail profiles (callables x -> z, m): for instance a random
     irregularity and a settlement applied to the rail (``Scenario.perfect_contact``)."""
 
-    parts: tuple
+    parts: tuple  # the profiles summed
 
     def __call__(self, x):
         return sum(p(x) for p in self.parts)
@@ -54,6 +54,17 @@ def sample_irregularity(key, x_start, x_end, *, dx=0.025, wavelengths=(2.0, 200.
 
     z(x) = sum_k sqrt(2 S(f_k) df) cos(2 pi f_k x + phi_k), f_k uniform over
     the wavelength band, phi_k ~ U(0, 2 pi) from ``key``.
+
+    Args:
+        key: a JAX PRNG key (draws the phases).
+        x_start: m, the first sample's position.
+        x_end: m, covered up to here (rounded up to whole ``dx``).
+        dx: m, the sample spacing (at most a quarter of the shortest wavelength).
+        wavelengths: m, the band ``(shortest, longest)`` of the PSD sampled.
+        n_freq: cosines over the band.
+
+    Returns:
+        An ``Irregularity`` (m, positive downward) on the grid from ``x_start``.
     """
     lo, hi = wavelengths
     check_range("wavelengths[0]", lo, 0.0, lo_open=True, unit="m")

@@ -89,8 +89,8 @@ class LineResult:
     result: jnp.ndarray  # (n_hops,) RESULTS code of each hop's static contact iteration (the
     #                      first hop's also that of the vehicle's initial equilibrium)
     static_wheel_load: jnp.ndarray  # N
-    scenario: object
-    dt: float = static(DEFAULT_DT)
+    scenario: object  # the Scenario that was run (line coordinates)
+    dt: float = static(DEFAULT_DT)  # s, the time step
     save_every: int = static(1)
 
 
@@ -232,6 +232,21 @@ def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_
     finite differences, positions between samples by cubic Hermite interpolation:
     a motion quadratic in time is followed exactly); ``t`` must cover the run's
     whole hops.
+
+    Args:
+        scenario: the run's ``Scenario`` (its track is the segment).
+        duration: s, rounded up to whole hops.
+        modes: the segment's modal resolution (default ``track.default_modes()``).
+        dt: s, the time step.
+        hop: s between re-layings of the segment.
+        save_every: steps between saved samples.
+        behind: m the rear wheelset stays clear of the segment's rear support.
+        ahead: m the leading wheelset stays short of its front support.
+        trajectory: ``(t, x)`` of the leading wheelset, or None (above).
+
+    Returns:
+        A ``LineResult``: the saved series (line coordinates) and each hop's segment
+        start and result code.
     """
     if not jax.config.jax_enable_x64:
         # line coordinates of kilometres in float32 lose centimetres (6 cm at 1000 km)
@@ -388,6 +403,29 @@ def synthesize_line(settlement, *, speed=None, length=None, x0=None, key=None, r
     (``sample_irregularity``) over exactly that. ``rate`` (Hz) must divide the step
     rate ``1/dt``; noise as in ``inverse.synthesize`` (a fraction of the clean
     signal's RMS). The record has positions (``position_m``: the leading wheelset).
+
+    Args:
+        settlement: the settlement profile, in line coordinates.
+        speed: m/s at the first sample.
+        length: m of line the record covers.
+        x0: m, the leading wheelset at the first sample.
+        key: a PRNG key for the noise (needed when ``noise > 0``).
+        rate: Hz, the sampling rate.
+        noise: the noise's standard deviation as a fraction of the clean RMS.
+        irregularity: a rail irregularity profile in line coordinates, or None.
+        track: the segment (default ``Track()``, the paper's layout).
+        vehicle: default ``Vehicle()``.
+        modes: the segment's modal resolution.
+        dt: s, the time step.
+        contact: the subgrade law (default ``ExactContact()``).
+        sensor_offset: m, forward + of the car-body centre, where the accelerometer sits.
+        acceleration: m/s^2, constant (negative: braking).
+        lead_in: m run before the first sample.
+        irregularity_key: a PRNG key to sample the irregularity with, or None.
+        trajectory: ``(t, x)`` of the leading wheelset over the record, or None.
+
+    Returns:
+        A ``Record`` with ``position_m``.
     """
     from .contact import ExactContact
     from .record import Record

@@ -120,10 +120,10 @@ class AbstractProfile(abc.ABC):
 class CosineProfile(AbstractProfile):
     """A sum of ``count`` cosine settlements (Eq. 19), each inside ``window``."""
 
-    window: tuple
-    count: int = 1
-    wavelength_range: tuple = DEFAULT_WAVELENGTH_RANGE
-    amplitude_scale: float = AMPLITUDE_SCALE
+    window: tuple  # (lo, hi) m: every cosine's section lies inside
+    count: int = 1  # cosines summed
+    wavelength_range: tuple = DEFAULT_WAVELENGTH_RANGE  # (shortest, longest) m allowed
+    amplitude_scale: float = AMPLITUDE_SCALE  # m, an amplitude's unit in the optimiser
 
     def __post_init__(self):
         lo, hi = _check_window(self.window)
@@ -243,7 +243,7 @@ class FreeProfile(AbstractProfile):
     window: tuple
     spacing: float = DEFAULT_NODE_SPACING
     smoothness: float = DEFAULT_SMOOTHNESS
-    value_scale: float = 0.001
+    value_scale: float = 0.001  # m, a nodal value's unit in the optimiser
     nonnegative: bool = False
 
     def __post_init__(self):

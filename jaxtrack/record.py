@@ -39,9 +39,9 @@ MAX_POSITION_DEVIATION = 0.5
 class Record:
     """A checked record: times (s), accelerations (m/s^2), optional positions (m)."""
 
-    time: np.ndarray
-    acc: np.ndarray
-    position: np.ndarray | None = None
+    time: np.ndarray  # (n,) s, strictly increasing
+    acc: np.ndarray  # (n,) m/s^2, car-body vertical acceleration, z down (the dynamic part)
+    position: np.ndarray | None = None  # (n,) m, the leading wheelset along the line
     source: str = "record"  # for error messages: the file name
 
     def __post_init__(self):
@@ -159,7 +159,15 @@ def _check_series(time, acc, position, source):
 
 
 def read_record(path) -> Record:
-    """Read and check a record CSV (header row, then one sample per row)."""
+    """Read and check a record CSV (header row, then one sample per row).
+
+    Args:
+        path: the CSV (columns ``time_s``, ``carbody_acc_m_s2``, optionally ``position_m``).
+
+    Returns:
+        A ``Record``; a missing column, a cell that is not a finite number, times that
+        do not increase raise ``ValueError`` naming the row.
+    """
     cols, source = _read_columns(path, REQUIRED_COLUMNS, OPTIONAL_COLUMNS, "record")
     return Record(time=np.asarray(cols["time_s"]), acc=np.asarray(cols["carbody_acc_m_s2"]),
                   position=np.asarray(cols["position_m"]) if "position_m" in cols else None,
@@ -232,7 +240,12 @@ def _read_columns(path, required, optional, what):
 
 
 def write_record(path, record: Record) -> None:
-    """Write ``record`` in the format ``read_record`` reads (full float64 precision)."""
+    """Write ``record`` in the format ``read_record`` reads (full float64 precision).
+
+    Args:
+        path: where to write the CSV.
+        record: a ``Record``.
+    """
     columns = {"time_s": record.time, "carbody_acc_m_s2": record.acc}
     if record.position is not None:
         columns["position_m"] = record.position

@@ -155,10 +155,10 @@ class ScanResult:
     position: np.ndarray  # (K,) m, settlement centre each window's statistic refers to
     statistic: np.ndarray  # (K,) largest LR over the wavelengths
     wavelength: np.ndarray  # (K,) m, the wavelength that gave it
-    threshold: float
+    threshold: float  # the likelihood-ratio statistic a detection exceeds
     false_alarm_rate: float  # per km, asked for
     fits: list  # DetectionFit per detection (None where it was not fitted)
-    noise_levels: dict
+    noise_levels: dict  # irregularity scale and sensor std of both rounds
     gaps: list  # (t0, t1) s where samples were missing (skipped)
     info: dict  # settings, kinematics, timings
 
@@ -377,6 +377,27 @@ def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
     template's wavelength; the columns are its deepest depth, depth-weighted centre
     and twice its width at half depth) for the fits; ``fit_detections=False`` stops
     after detection.
+
+    Args:
+        record: a ``Record`` with ``position_m`` (uniformly sampled, any length).
+        vehicle: the model's vehicle (default ``Vehicle()``, CRH3).
+        track: the model's segment (above).
+        modes: its modal resolution.
+        dt: s, the model's time step.
+        contact: the subgrade law of templates and fits.
+        sensor_offset: m, forward + of the car-body centre.
+        wavelengths: m, the template grid.
+        false_alarm_rate: false detections per km of settlement-free line allowed.
+        calibration_km: km of settlement-free records drawn for the threshold.
+        profile: ``"cosine"``, ``"cosines:K"`` or ``"free"``.
+        key: a JAX PRNG key for the calibration draws (default ``PRNGKey(0)``).
+        fit_detections: fit each detection (False: detection only).
+        progress: called with progress lines (None: silent).
+
+    Returns:
+        A ``ScanResult``: the detections (one dict each, SI and the CSV's columns),
+        the statistic along the line, the threshold, the fits, noise levels, gaps
+        and settings.
     """
     t_all = time.perf_counter()
     say = progress if progress is not None else (lambda *a, **k: None)

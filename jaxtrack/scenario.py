@@ -49,7 +49,7 @@ class Scenario:
     wheel radius).
     """
 
-    track: Track = Track()
+    track: Track = Track()  # the track (any AbstractTrack)
     vehicle: AbstractVehicle = Vehicle()
     settlement: object = UniformSettlement(0.0)
     speed: float = DEFAULT_SPEED

@@ -83,7 +83,7 @@ class CosineSettlement(AbstractSettlement):
 class SettlementSum(AbstractSettlement):
     """The sum of several profiles."""
 
-    parts: tuple
+    parts: tuple  # the settlement profiles summed
 
     def __call__(self, x):
         return sum(p(x) for p in self.parts)
@@ -154,7 +154,7 @@ class FreeFormSettlement(AbstractSettlement):
 class UniformSettlement(AbstractSettlement):
     """The same settlement everywhere, track ends included (a rigid lowering)."""
 
-    depth: float = 0.0
+    depth: float = 0.0  # m, z down
 
     def __post_init__(self):
         check_finite("UniformSettlement.depth", self.depth, "m")

@@ -66,7 +66,7 @@ class StaticResult:
     result: jnp.ndarray  # a fixed_point.RESULTS code (invalid_input only with throw=False)
     track: AbstractTrack  # what was solved: the read-outs and plots take the result alone
     settlement_profile: object  # the settlement profile (``settlement`` is its nodal values)
-    max_iter: int = static(100)
+    max_iter: int = static(100)  # the contact iterations allowed
 
 
 def solve_static(
@@ -92,6 +92,19 @@ def solve_static(
     traced (under ``jit``/``vmap``) they raise when the program runs, unless
     ``throw=False``, which returns ``result == RESULTS.invalid_input`` instead.
     Non-convergence never raises: see ``result``, ``converged`` and ``cycling``.
+
+    Args:
+        track: the track (``Track``, or another ``AbstractTrack``).
+        settlement: a settlement profile (callable x -> Z_0, m); default none.
+        contact: ``ExactContact()`` (default) or ``SmoothContact(width)``.
+        rail_loads_x: (P,) m, where point loads act on the rail.
+        rail_loads: (P,) N, downward.
+        max_iter: contact iterations at most.
+        tol: m, the convergence tolerance on the base deflection.
+        throw: raise on invalid traced inputs (False: a result code instead).
+
+    Returns:
+        A ``StaticResult`` (positions, deflections and forces at the nodes, SI).
     """
     contact = ExactContact() if contact is None else contact
     settlement = as_settlement(settlement)
@@ -150,10 +163,26 @@ def _solve(track, settlement, contact, load_x, load_p, ok, max_iter, tol):
 
 
 def rail_deflection_at(result: StaticResult, x):
-    """Rail deflection (m) at any positions ``x`` (m) from the fastener forces (Eq. 1)."""
+    """Rail deflection (m) at any positions ``x`` (m) from the fastener forces (Eq. 1).
+
+    Args:
+        result: a ``StaticResult``.
+        x: m, positions (any shape).
+
+    Returns:
+        The rail deflection (m, z down) at ``x``, shaped like it.
+    """
     return result.track.rail_deflection_at(result, x)
 
 
 def base_deflection_at(result: StaticResult, x):
-    """Base deflection (m) at any positions ``x`` (m) from the mortar and subgrade forces (Eq. 5)."""
+    """Base deflection (m) at any positions ``x`` (m) from the mortar and subgrade forces (Eq. 5).
+
+    Args:
+        result: a ``StaticResult``.
+        x: m, positions (any shape).
+
+    Returns:
+        The base deflection (m, z down) at ``x``, shaped like it.
+    """
     return result.track.base_deflection_at(result, x)

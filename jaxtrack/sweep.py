@@ -70,7 +70,7 @@ class SweepResult:
     amplitudes: np.ndarray  # m
     wavelengths: np.ndarray  # m
     speeds: np.ndarray  # m/s
-    metrics: dict
+    metrics: dict  # name -> (n_speed, n_wavelength, n_amplitude) array, SI (see metrics)
     duration: float  # s, common to every case
     seconds: float  # wall time of the sweep
 
@@ -116,6 +116,25 @@ def sweep(
     cases share one compiled program. ``chunk_size`` defaults to what fits
     ``memory_budget`` (bytes) by the compiled footprint of one case, rounded
     to a multiple of the device count.
+
+    Args:
+        amplitudes: (n_amplitude,) m, the settlement amplitudes (>= 0).
+        wavelengths: (n_wavelength,) m, the cosine wavelengths (> 0).
+        speeds: (n_speed,) m/s (> 0).
+        track: the track; default the paper's layout (above).
+        vehicle: a ``Vehicle`` or ``Train``; default CRH3.
+        centre: m, the settlement's centre on the default layout.
+        contact: the subgrade law; default ``ExactContact()``.
+        x0: m, the leading wheelset at t = 0; default the layout's.
+        duration: s, every case's run; default above.
+        dt: s, the time step (checked against the stability limit).
+        modes: the modal resolution; default ``track.default_modes()``.
+        chunk_size: cases per vmapped batch; default what fits ``memory_budget``.
+        memory_budget: bytes one batch may take.
+        progress: called with a progress line per batch; None for silence.
+
+    Returns:
+        A ``SweepResult``: each metric an (n_speed, n_wavelength, n_amplitude) array.
     """
     amplitudes = _axis("amplitudes", amplitudes, lo=0.0, unit="m")
     wavelengths = _axis("wavelengths", wavelengths, lo=0.0, lo_open=True, unit="m")
@@ -263,6 +282,13 @@ def settlement_limits(result: SweepResult, limits: dict | None = None):
     ``(amplitude, status)``; status 0: interpolated, 1: every grid amplitude
     passes (the value is the grid's largest, a lower bound), -1: the smallest
     grid amplitude already fails (the value is it, an upper bound).
+
+    Args:
+        result: a ``SweepResult``.
+        limits: metric name -> its limit (SI); default ``DEFAULT_LIMITS``.
+
+    Returns:
+        ``(amplitude, status)``, each (n_speed, n_wavelength): m and the codes above.
     """
     limits = DEFAULT_LIMITS if limits is None else limits
     for name, value in limits.items():

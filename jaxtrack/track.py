@@ -153,13 +153,13 @@ class Track(AbstractTrack):
     subgrade_damping: float = 1.0e5  # N s/m per subgrade spring (c3, Table 2)
     g: float = 9.81  # m/s^2
     # layout (static)
-    n_slabs: int = static(30)
+    n_slabs: int = static(30)  # slabs along the track (Fig. 8: 30)
     x_start: float = static(2.5)  # m, left end of track
     slab_period: float = static(5.0)  # m
     slab_length: float = static(4.95)  # m
-    fasteners_per_slab: int = static(8)
+    fasteners_per_slab: int = static(8)  # fastener nodes on each slab
     fastener_spacing: float = static(0.625)  # m
-    mortar_per_slab: int = static(15)
+    mortar_per_slab: int = static(15)  # CA mortar springs under each slab
     grid_spacing: float = static(0.3125)  # m, mortar and subgrade springs
 
     def __post_init__(self):

@@ -74,3 +74,29 @@ def test_the_reference_has_every_public_name():
     text = (ROOT / "docs" / "api.md").read_text()
     missing = [name for name in jt.__all__ if f"::: jaxtrack.{name}\n" not in text]
     assert not missing, f"docs/api.md lacks {missing}"
+
+
+def test_every_public_argument_is_documented():
+    """Each parameter of a public function is named in its docstring; each field of a
+    public dataclass in its docstring or in a comment on its line."""
+    import enum
+    import inspect
+    import re
+
+    undocumented = []
+    for name in jt.__all__:
+        obj = getattr(jt, name)
+        if not callable(obj) or isinstance(obj, enum.EnumMeta):
+            continue
+        doc = inspect.getdoc(obj) or ""
+        if inspect.isclass(obj) and dataclasses.is_dataclass(obj):
+            params, src = [f.name for f in dataclasses.fields(obj)], inspect.getsource(obj)
+        elif inspect.isclass(obj):
+            continue  # abstract interfaces: their methods say what they take
+        else:
+            params, src = list(inspect.signature(obj).parameters), ""
+        for p in params:
+            if re.search(rf"\b{p}\b", doc) or (src and re.search(rf"^\s+{p}\s*:.*#", src, re.M)):
+                continue
+            undocumented.append(f"{name}({p})")
+    assert not undocumented, undocumented
