@@ -121,7 +121,8 @@ def sweep(
         amplitudes: (n_amplitude,) m, the settlement amplitudes (>= 0).
         wavelengths: (n_wavelength,) m, the cosine wavelengths (> 0).
         speeds: (n_speed,) m/s (> 0).
-        track: the track; default the paper's layout (above).
+        track: the track; default the paper's layout (above), lengthened at its far
+            end until the fastest case stays on it for the common duration.
         vehicle: a ``Vehicle`` or ``Train``; default CRH3.
         centre: m, the settlement's centre on the default layout.
         contact: the subgrade law; default ``ExactContact()``.
@@ -140,17 +141,21 @@ def sweep(
     wavelengths = _axis("wavelengths", wavelengths, lo=0.0, lo_open=True, unit="m")
     speeds = _axis("speeds", speeds, lo=0.0, lo_open=True, unit="m/s")
     vehicle = Vehicle() if vehicle is None else vehicle
-    if track is None:  # the paper's layout, lengthened for a train (scenario.layout_for)
+    default_track = track is None
+    if default_track:  # the paper's layout, lengthened for a train (scenario.layout_for)
         track, x_layout, centre = layout_for(vehicle, float(wavelengths.max()), centre)
         x0 = x_layout if x0 is None else x0
     x0 = DEFAULT_X0 if x0 is None else x0
     contact = ExactContact() if contact is None else contact
-    modes = ModeCounts.for_track(track) if modes is None else modes
     hertz = Hertz.worn(float(vehicle.wheel_radius))
     longest = CosineSettlement(float(amplitudes.max()), float(wavelengths.max()), centre)
     if duration is None:  # the slowest case over the longest section
         duration = plan_run(track, vehicle, x0=x0, speed=float(speeds.min()), dt=dt,
                             section=longest.section, check=False).duration
+    if default_track:
+        track = _room_for_the_fastest(track, vehicle, x0=x0, speed=float(speeds.max()),
+                                      dt=dt, duration=duration)
+    modes = ModeCounts.for_track(track) if modes is None else modes
     # every section on the track, every run on the track, dt stable: checked once, in
     # plain mode, on the extreme cases (the vmapped cases are traced and skip it)
     check_on_track(longest, track)
@@ -271,6 +276,17 @@ def _run_batched(params, static, cases, chunk_size, memory_budget, progress, *, 
             progress(f"{label}: {done}/{len(cases)} cases, {rate:.2f} cases/s, "
                      f"{left:.0f} s left")
     return np.concatenate(out), time.perf_counter() - t0
+
+
+def _room_for_the_fastest(track, vehicle, *, x0, speed, dt, duration):
+    """The default track lengthened by whole slabs at its far end until the fastest case
+    stays on it for the common duration (the slowest case's: at several speeds the
+    fastest runs further than the layout, sized for one run past the section, holds)."""
+    end = plan_run(track, vehicle, x0=x0, speed=speed, dt=dt, duration=duration,
+                   check=False).end
+    while end > track.x_end:
+        track = dataclasses.replace(track, n_slabs=track.n_slabs + 1)
+    return track
 
 
 def settlement_limits(result: SweepResult, limits: dict | None = None):

@@ -183,3 +183,24 @@ def test_a_train_sweeps_on_its_own_layout():
                                                                   rel=1e-7)
     assert res.metrics["max_carbody_acc_bogie"].item() == pytest.approx(
         float(jnp.max(jnp.abs(r.carbody_acc_bogie))), rel=1e-7)
+
+
+def test_the_default_track_holds_the_fastest_case_of_a_multi_speed_grid():
+    """The common duration is the slowest case's; at 350 km/h a 40 m wavelength's run then
+    ran 17 m past the paper's layout (sized for one run) and the sweep refused its own
+    default. The default track grows by whole slabs at its far end until it holds."""
+    from jaxtrack.dynamics import plan_run
+    from jaxtrack.scenario import layout_for
+    from jaxtrack.sweep import _room_for_the_fastest
+
+    vehicle = jt.Vehicle()
+    track, x0, _ = layout_for(vehicle, 40.0)
+    duration = 1.5
+    plan = plan_run(track, vehicle, x0=x0, speed=350 / 3.6, dt=1e-4, duration=duration,
+                    check=False)
+    assert plan.end > track.x_end  # the layout alone does not hold it
+    longer = _room_for_the_fastest(track, vehicle, x0=x0, speed=350 / 3.6, dt=1e-4,
+                                   duration=duration)
+    plan_run(longer, vehicle, x0=x0, speed=350 / 3.6, dt=1e-4, duration=duration)  # holds
+    assert longer.x_start == track.x_start  # the section keeps its place on the slabs
+    assert longer.x_end - track.x_end < (plan.end - track.x_end) + track.slab_period
