@@ -451,7 +451,7 @@ def synthesize_line(settlement, *, speed=None, length=None, x0=None, key=None, r
         t_first = float(tt[0])
         tt = tt - t_first
         x0 = float(xx[0])
-        speed = float(_hermite(np.zeros(1), tt, xx)[1][0])
+        speed, v_end = (float(v) for v in _hermite(np.array([0.0, tt[-1]]), tt, xx)[1])
         acc, t_rec = 0.0, float(tt[-1])
     else:
         for name, value in (("speed", speed), ("length", length), ("x0", x0)):
@@ -478,7 +478,6 @@ def synthesize_line(settlement, *, speed=None, length=None, x0=None, key=None, r
         # for the run's rounding up to whole hops
         step = float(np.median(np.diff(tt)))
         before = -t_lead + step * np.arange(int(math.ceil(t_lead / step - 1e-6)))
-        v_end = float(_hermite(tt[-1:], tt, xx)[1][0])
         after = tt[-1] + step * np.arange(1, int(math.ceil((DEFAULT_HOP + 2.0 / rate) / step))
                                           + 2)
         run = (np.concatenate([before, tt, after]) + t_lead,

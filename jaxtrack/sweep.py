@@ -284,9 +284,8 @@ def _room_for_the_fastest(track, vehicle, *, x0, speed, dt, duration):
     fastest runs further than the layout, sized for one run past the section, holds)."""
     end = plan_run(track, vehicle, x0=x0, speed=speed, dt=dt, duration=duration,
                    check=False).end
-    while end > track.x_end:
-        track = dataclasses.replace(track, n_slabs=track.n_slabs + 1)
-    return track
+    extra = max(0, math.ceil((end - track.x_end) / track.slab_period - 1e-9))
+    return dataclasses.replace(track, n_slabs=track.n_slabs + extra) if extra else track
 
 
 def settlement_limits(result: SweepResult, limits: dict | None = None):
