@@ -1,7 +1,13 @@
 import os
 
-import jax
-import pytest
+# One BLAS thread per worker: the xdist workers already fill the cores, and OpenBLAS's own
+# threads spinning beside XLA's made the suite take half as long again. This must precede the
+# first numpy import, hence `-p no:jaxtyping` in the pytest options (that plugin imports numpy).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 # Tests run in float64, as the CLI and notebooks do; the library itself never flips this.
 jax.config.update("jax_enable_x64", True)
