@@ -93,7 +93,8 @@ from .track import Track
 from .vehicle import Vehicle
 
 __all__ = ["ScanResult", "scan", "TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "SPEED_BIN",
-           "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM", "DEFAULT_WAVELENGTHS"]
+           "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM", "DEFAULT_WAVELENGTHS",
+           "MIN_SENSOR_SHARE"]
 
 TEMPLATE_AMPLITUDE = 0.008  # m, as the fit's multi-start (profiles.DEFAULT_GRID_AMPLITUDES)
 LEAD = 37.5  # m from the window's first leading-wheelset position to the centre: the paper's
@@ -135,6 +136,12 @@ FIT_FTOL = 1e-4
 # decrease: the objective is rough on the steps' scale; each trial is a Jacobian, and the
 # GLS rounds in scan windows at the paper's resolution had spent 4-8 of them so)
 FIT_MAX_REJECTIONS = 3
+# The least share of a window's mean noise variance that the sensor's white noise must hold.
+# The irregularity's response has a smooth covariance whose eigenvalues fall to round-off, so
+# the whitening divides by the sensor variance along most of a window's directions: without
+# measurable sensor noise (a record simulated without noise) the statistic would weigh the
+# model's own small errors as settlements. ml_levels never returns less than 1e-9.
+MIN_SENSOR_SHARE = 1e-6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,12 +191,27 @@ def _check_record(record: Record):
     if record.position is None:
         raise ValueError(f"{record.source}: a scan needs the position_m column (the leading "
                          "wheelset's position along the line)")
+    if not np.ptp(record.acc) > 0.0:
+        raise ValueError(f"{record.source}: carbody_acc_m_s2 is constant "
+                         f"({float(record.acc[0])!r} m/s^2 throughout): a dead sensor or a blank "
+                         "column, nothing to scan")
     back = np.flatnonzero(np.diff(record.position) <= 0.0)
     if back.size:
         row = int(back[0]) + 1
         raise ValueError(f"{record.source}: position_m must increase with time (the train runs "
                          f"in +x); row {row + 2} ({record.position[row]!r} m) does not pass row "
                          f"{row + 1} ({record.position[row - 1]!r} m) ({back.size} such row(s))")
+
+
+def _check_sensor_floor(record: Record, scale, sensor_var, lam):
+    total = scale * float(np.mean(lam)) + sensor_var
+    share = sensor_var / total if total > 0.0 else 0.0
+    if not share >= MIN_SENSOR_SHARE:
+        raise ValueError(
+            f"{record.source}: the record holds no sensor noise the scan can measure (white "
+            f"noise is {share:.2g} of its mean window variance; at least MIN_SENSOR_SHARE = "
+            f"{MIN_SENSOR_SHARE:g} is needed to whiten by the noise model): a simulated record "
+            "needs measurement noise (synth --noise)")
 
 
 def _local_speed(t, x, span):
@@ -647,6 +669,7 @@ def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
     length_km = float(sum(x[b - 1] - x[a] for a, b in pieces)) / 1000.0
     key_cal1, key_cal2 = jax.random.split(key)
     scale, sensor_var = levels(())
+    _check_sensor_floor(record, scale, sensor_var, lam)
     noise_levels = {"round_1": {"irregularity_scale": scale,
                                 "sensor_std_m_s2": math.sqrt(sensor_var)}}
     km = calibrate(scale, sensor_var, key_cal1)
@@ -661,6 +684,7 @@ def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
             scale, sensor_var = levels(excluded)
         except ValueError as err:
             say(f"scan: {err}; the first round's levels are kept")
+        _check_sensor_floor(record, scale, sensor_var, lam)
         km = calibrate(scale, sensor_var, key_cal2)
         threshold = _threshold(km, false_alarm_rate)
         found, pos, stat, wave, H, E = detect(scale, sensor_var, threshold,

@@ -120,16 +120,44 @@ def test_gaps_split_the_record_and_short_stretches_are_skipped():
 def test_scan_refusals_name_the_problem():
     t = np.arange(2000) * 0.002
     with pytest.raises(ValueError, match="needs the position_m column"):
-        sc.scan(jt.Record(time=t, acc=np.zeros(t.size)))
+        sc.scan(jt.Record(time=t, acc=np.sin(t)))
     x = 80.0 * t
     x[700] = x[698]
     with pytest.raises(ValueError, match="position_m must increase"):
-        sc.scan(jt.Record(time=t, acc=np.zeros(t.size), position=x))
+        sc.scan(jt.Record(time=t, acc=np.sin(t), position=x))
     short = np.arange(300) * 0.002
     with pytest.raises(ValueError, match="shorter than one window"):
-        sc.scan(jt.Record(time=short, acc=np.zeros(300), position=80.0 * short))
+        sc.scan(jt.Record(time=short, acc=np.sin(short), position=80.0 * short))
     with pytest.raises(ValueError, match="profile must be 'cosine', 'cosines:K'.* or 'free'"):
-        sc.scan(jt.Record(time=t, acc=np.zeros(t.size), position=80.0 * t), profile="spline")
+        sc.scan(jt.Record(time=t, acc=np.sin(t), position=80.0 * t), profile="spline")
+    with pytest.raises(ValueError, match="carbody_acc_m_s2 is constant"):
+        sc.scan(jt.Record(time=t, acc=np.zeros(t.size), position=80.0 * t))
+
+
+def test_a_record_without_measurable_sensor_noise_is_refused():
+    """The floor on the levels that ``ml_levels`` estimates: a window covariance with
+    eigenvalues down to round-off; the sensor's share of the mean variance just under and
+    at MIN_SENSOR_SHARE, and a record with no variance at all (0/0)."""
+    from jaxtrack.noise import ml_levels
+
+    rec = jt.Record(time=np.arange(30) * 0.002, acc=np.arange(30.0), position=np.arange(30.0))
+    lam = np.geomspace(1.0, 1e-16, 50)
+    mean = float(np.mean(lam))
+    f = sc.MIN_SENSOR_SHARE
+    with pytest.raises(ValueError, match="no sensor noise the scan can measure"):
+        sc._check_sensor_floor(rec, 1.0, 0.999 * f / (1.0 - f) * mean, lam)
+    sc._check_sensor_floor(rec, 1.0, 1.001 * f / (1.0 - f) * mean, lam)
+    # residuals drawn with no white part: ML puts the sensor at its floor, which is refused
+    rng = np.random.default_rng(0)
+    c2 = lam * rng.chisquare(1, size=(400, lam.size))
+    scale, sensor_var = ml_levels(c2, np.broadcast_to(lam, c2.shape))
+    with pytest.raises(ValueError, match="no sensor noise"):
+        sc._check_sensor_floor(rec, scale, sensor_var, lam)
+    # ... and with a white part of 1e-3 of the mean variance, accepted
+    c2 = (lam + 1e-3 * mean) * rng.chisquare(1, size=(400, lam.size))
+    sc._check_sensor_floor(rec, *ml_levels(c2, np.broadcast_to(lam, c2.shape)), lam)
+    with pytest.raises(ValueError, match="no sensor noise"):
+        sc._check_sensor_floor(rec, 0.0, 0.0, lam)
 
 
 @pytest.mark.slow
