@@ -15,10 +15,13 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, Float
 
 from ._pytree import check_positive, pytree_dataclass
+from ._types import ArrayLike
 
-__all__ = ["Bilateral", "BilateralShare", "ExactContact", "SmoothContact", "DEFAULT_SMOOTH_WIDTH", "contact_law"]
+__all__ = ["Bilateral", "BilateralShare", "ContactLaw", "ExactContact", "SmoothContact",
+           "DEFAULT_SMOOTH_WIDTH", "contact_law"]
 
 # 1 um: 60x smaller than the 0.06 mm far-field subgrade compression under the
 # track's weight, so the smooth law's force at zero gap (k3 * width * ln 2 =
@@ -30,13 +33,15 @@ DEFAULT_SMOOTH_WIDTH = 1.0e-6
 class ExactContact:
     """Step-function contact: engaged when compressed, free otherwise."""
 
-    def engagement(self, g):
+    def engagement(self, g: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return jnp.where(g > 0, 1.0, 0.0).astype(jnp.result_type(g))
 
-    def compression(self, g):
+    def compression(self, g: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return jnp.maximum(g, 0.0)
 
-    def linearise(self, g):
+    def linearise(
+        self, g: Float[ArrayLike, "*shape"]
+    ) -> tuple[Float[Array, "*shape"], Float[Array, "*shape"]]:
         return self.engagement(g), jnp.zeros_like(g)
 
 
@@ -49,18 +54,20 @@ class SmoothContact:
     def __post_init__(self):
         check_positive("SmoothContact.width", self.width, "m")
 
-    def engagement(self, g):
+    def engagement(self, g: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return jax.nn.sigmoid(g / self.width)
 
-    def compression(self, g):
+    def compression(self, g: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return self.width * jax.nn.softplus(g / self.width)
 
-    def linearise(self, g):
+    def linearise(
+        self, g: Float[ArrayLike, "*shape"]
+    ) -> tuple[Float[Array, "*shape"], Float[Array, "*shape"]]:
         h = self.engagement(g)
         return h, self.compression(g) - h * g
 
 
-def contact_law(name: str, width: float = DEFAULT_SMOOTH_WIDTH):
+def contact_law(name: str, width: float = DEFAULT_SMOOTH_WIDTH) -> ExactContact | SmoothContact:
     """``"exact"`` or ``"smooth"`` (the CLI's ``--contact``) as a law."""
     if name == "exact":
         return ExactContact()
@@ -78,18 +85,20 @@ class BilateralShare:
     (``Scenario.with_perfect_contact``), so that both are one compiled program.
     """
 
-    law: object
+    law: ExactContact | SmoothContact
     bilateral: float
 
-    def engagement(self, g):
+    def engagement(self, g: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         t = self.bilateral
         return (1.0 - t) * self.law.engagement(g) + t
 
-    def compression(self, g):
+    def compression(self, g: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         t = self.bilateral
         return (1.0 - t) * self.law.compression(g) + t * g
 
-    def linearise(self, g):
+    def linearise(
+        self, g: Float[ArrayLike, "*shape"]
+    ) -> tuple[Float[Array, "*shape"], Float[Array, "*shape"]]:
         t = self.bilateral
         h, r = self.law.linearise(g)
         return (1.0 - t) * h + t, (1.0 - t) * r
@@ -99,11 +108,18 @@ class BilateralShare:
 class Bilateral:
     """Perfect contact: a linear spring that also pulls (the paper's comparison case)."""
 
-    def engagement(self, g):
+    def engagement(self, g: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return jnp.ones_like(g)
 
-    def compression(self, g):
+    def compression(self, g: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return g
 
-    def linearise(self, g):
+    def linearise(
+        self, g: Float[ArrayLike, "*shape"]
+    ) -> tuple[Float[Array, "*shape"], Float[Array, "*shape"]]:
         return jnp.ones_like(g), jnp.zeros_like(g)
+
+
+# a subgrade contact law: ``ExactContact`` or ``SmoothContact``, or one of the
+# perfect-contact comparison's (``Scenario.perfect_contact``, ``with_perfect_contact``)
+ContactLaw = ExactContact | SmoothContact | Bilateral | BilateralShare

@@ -5,8 +5,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from ._pytree import check_range, pytree_dataclass, static
+from ._types import ArrayLike, KeyLike, Profile, RealArrayLike
 
 __all__ = ["Irregularity", "IrregularitySum", "chinese_hsr_psd", "sample_irregularity"]
 
@@ -17,7 +19,7 @@ _A = np.array([1.0544e-5, 3.5588e-3, 1.9784e-2, 3.9488e-4])
 _N = np.array([3.3891, 1.9271, 1.3643, 3.4516])
 
 
-def chinese_hsr_psd(f):
+def chinese_hsr_psd(f: RealArrayLike) -> np.ndarray:
     """PSD (mm^2 per 1/m) at spatial frequency ``f`` (1/m)."""
     f = np.asarray(f, float)
     seg = np.searchsorted(_BREAKS, f)
@@ -28,11 +30,11 @@ def chinese_hsr_psd(f):
 class Irregularity:
     """A profile (m, positive downward = a dip in the rail) on a uniform grid."""
 
-    values: jnp.ndarray  # (n,) m at x0 + k dx
+    values: Float[Array, " n"]  # m at x0 + k dx
     x0: float = static(0.0)  # m, the first sample's position
     dx: float = static(0.025)  # m, the sample spacing
 
-    def __call__(self, x):
+    def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         grid = self.x0 + self.dx * jnp.arange(jnp.shape(self.values)[-1])
         return jnp.interp(x, grid, self.values)
 
@@ -42,14 +44,15 @@ class IrregularitySum:
     """The sum of several rail profiles (callables x -> z, m): for instance a random
     irregularity and a settlement applied to the rail (``Scenario.perfect_contact``)."""
 
-    parts: tuple  # the profiles summed
+    parts: tuple[Profile, ...]  # the profiles summed
 
-    def __call__(self, x):
+    def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return sum(p(x) for p in self.parts)
 
 
-def sample_irregularity(key, x_start, x_end, *, dx=0.025, wavelengths=(2.0, 200.0),
-                        n_freq=1000) -> Irregularity:
+def sample_irregularity(key: KeyLike, x_start: float, x_end: float, *, dx: float = 0.025,
+                        wavelengths: tuple[float, float] = (2.0, 200.0),
+                        n_freq: int = 1000) -> Irregularity:
     """One sample by spectral representation: sum of cosines with random phases.
 
     z(x) = sum_k sqrt(2 S(f_k) df) cos(2 pi f_k x + phi_k), f_k uniform over

@@ -30,15 +30,27 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, Int
 
 from ._pytree import _concrete, check_range, pytree_dataclass, static
+from ._types import KeyLike, Profile, RealArrayLike
 from .dynamics import DEFAULT_DT, _Model, _travel, _unpack_series, check_time_step
 from .integrator import zhai_integrate
 from .irregularity import Irregularity, sample_irregularity
+
+if TYPE_CHECKING:
+    from .contact import ContactLaw
+    from .modal import ModeCounts
+    from .record import Record
+    from .scenario import Scenario
+    from .settlement import AbstractSettlement
+    from .track import Track
+    from .vehicle import AbstractVehicle
 
 __all__ = ["LineResult", "simulate_line", "synthesize_line", "line_reach", "DEFAULT_HOP",
            "DEFAULT_BEHIND", "DEFAULT_AHEAD", "DEFAULT_LEAD_IN"]
@@ -73,23 +85,24 @@ class _Shifted:
 @pytree_dataclass
 class LineResult:
     """Time histories of a line run (SI, z down, line coordinates), saved every
-    ``save_every`` steps; each field as in ``DynamicResult``."""
+    ``save_every`` steps; each field as in ``DynamicResult`` (shapes too: ``*cars`` is no
+    axis for a ``Vehicle``, ``(n_cars,)`` for a ``Train``)."""
 
-    t: jnp.ndarray  # (nt,) s
-    wheel_x: jnp.ndarray  # (nt, n_wheels) m, line coordinates
-    wheel_force: jnp.ndarray  # (nt, n_wheels) N
-    carbody_acc: jnp.ndarray  # (nt,) m/s^2
-    carbody_pitch_acc: jnp.ndarray  # (nt,) rad/s^2
-    carbody_acc_bogie: jnp.ndarray  # (nt, 2) m/s^2
-    bogie_acc: jnp.ndarray  # (nt, 2) m/s^2
-    rail_under_wheel: jnp.ndarray  # (nt, n_wheels) m
-    max_fastener_force: jnp.ndarray  # (nt,) N
-    max_subgrade_force: jnp.ndarray  # (nt,) N
-    segment_start: jnp.ndarray  # (n_hops,) m, line coordinate of each hop's segment start
-    result: jnp.ndarray  # (n_hops,) RESULTS code of each hop's static contact iteration (the
-    #                      first hop's also that of the vehicle's initial equilibrium)
+    t: Float[Array, " nt"]  # s
+    wheel_x: Float[Array, "nt n_wheels"]  # m, line coordinates
+    wheel_force: Float[Array, "nt n_wheels"]  # N
+    carbody_acc: Float[Array, " nt *cars"]  # m/s^2
+    carbody_pitch_acc: Float[Array, " nt *cars"]  # rad/s^2
+    carbody_acc_bogie: Float[Array, "nt *cars 2"]  # m/s^2
+    bogie_acc: Float[Array, "nt *cars 2"]  # m/s^2
+    rail_under_wheel: Float[Array, "nt n_wheels"]  # m
+    max_fastener_force: Float[Array, " nt"]  # N
+    max_subgrade_force: Float[Array, " nt"]  # N
+    segment_start: Float[Array, " n_hops"]  # m, line coordinate of each hop's segment start
+    result: Int[Array, " n_hops"]  # RESULTS code of each hop's static contact iteration (the
+    #                               first hop's also that of the vehicle's initial equilibrium)
     static_wheel_load: jnp.ndarray  # N
-    scenario: object  # the Scenario that was run (line coordinates)
+    scenario: Scenario  # the Scenario that was run (line coordinates)
     dt: float = static(DEFAULT_DT)  # s, the time step
     save_every: int = static(1)
 
@@ -212,9 +225,10 @@ def _sine_shift(n, length, d):
     return out
 
 
-def simulate_line(scenario, *, duration, modes=None, dt=DEFAULT_DT, hop=DEFAULT_HOP,
-                  save_every=20, behind=DEFAULT_BEHIND, ahead=DEFAULT_AHEAD,
-                  trajectory=None) -> LineResult:
+def simulate_line(scenario: Scenario, *, duration: float, modes: ModeCounts | None = None,
+                  dt: float = DEFAULT_DT, hop: float = DEFAULT_HOP, save_every: int = 20,
+                  behind: float = DEFAULT_BEHIND, ahead: float = DEFAULT_AHEAD,
+                  trajectory: tuple[RealArrayLike, RealArrayLike] | None = None) -> LineResult:
     """Run ``scenario`` over a line of any length (see the module docstring).
 
     ``scenario.track`` is the segment (its layout sets the line's slab joints:
@@ -354,8 +368,11 @@ def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, sav
 
 
 
-def line_reach(scenario, *, duration, dt=DEFAULT_DT, hop=DEFAULT_HOP, save_every=20,
-               behind=DEFAULT_BEHIND, ahead=DEFAULT_AHEAD, trajectory=None):
+def line_reach(scenario: Scenario, *, duration: float, dt: float = DEFAULT_DT,
+               hop: float = DEFAULT_HOP, save_every: int = 20, behind: float = DEFAULT_BEHIND,
+               ahead: float = DEFAULT_AHEAD,
+               trajectory: tuple[RealArrayLike, RealArrayLike] | None = None
+               ) -> tuple[float, float]:
     """(lo, hi) m of line the run's segments cover: where its irregularity must be sampled."""
     return _reach(scenario.track, _plan(scenario, duration=duration, dt=dt, hop=hop,
                                         save_every=save_every, behind=behind, ahead=ahead,
@@ -384,10 +401,15 @@ def _reach(track, plan):
     return float(plan.offsets[0] + track.x_start), float(plan.offsets[-1] + track.x_end)
 
 
-def synthesize_line(settlement, *, speed=None, length=None, x0=None, key=None, rate=500.0,
-                    noise=0.0, irregularity=None, track=None, vehicle=None, modes=None,
-                    dt=DEFAULT_DT, contact=None, sensor_offset=0.0, acceleration=0.0,
-                    lead_in=DEFAULT_LEAD_IN, irregularity_key=None, trajectory=None):
+def synthesize_line(settlement: AbstractSettlement, *, speed: float | None = None,
+                    length: float | None = None, x0: float | None = None,
+                    key: KeyLike | None = None, rate: float = 500.0, noise: float = 0.0,
+                    irregularity: Profile | None = None, track: Track | None = None,
+                    vehicle: AbstractVehicle | None = None, modes: ModeCounts | None = None,
+                    dt: float = DEFAULT_DT, contact: ContactLaw | None = None,
+                    sensor_offset: float = 0.0, acceleration: float = 0.0,
+                    lead_in: float = DEFAULT_LEAD_IN, irregularity_key: KeyLike | None = None,
+                    trajectory: tuple[RealArrayLike, RealArrayLike] | None = None) -> Record:
     """A synthetic record over ``length`` m of line from one continuous line run.
 
     ``x0`` (m) is the leading wheelset at the first sample and ``speed`` (m/s) its

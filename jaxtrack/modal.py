@@ -13,12 +13,15 @@ frequencies depend on masses and stiffnesses (JAX, differentiable).
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
 from ._pytree import check_range, pytree_dataclass, static
+
+if TYPE_CHECKING:
+    from .track import AbstractTrack
 
 __all__ = ["ModeCounts", "MirroredSines", "free_free_roots", "free_free_shapes", "DEFAULT_RAIL_WAVELENGTH",
            "DEFAULT_BASE_WAVELENGTH", "DEFAULT_SLAB_ELASTIC_MODES"]
@@ -46,9 +49,9 @@ class ModeCounts:
         check_range("ModeCounts.base", self.base, 1)
 
     @classmethod
-    def for_track(cls, track, rail_wavelength=DEFAULT_RAIL_WAVELENGTH,
-                  base_wavelength=DEFAULT_BASE_WAVELENGTH,
-                  slab_elastic_modes=DEFAULT_SLAB_ELASTIC_MODES):
+    def for_track(cls, track: AbstractTrack, rail_wavelength: float = DEFAULT_RAIL_WAVELENGTH,
+                  base_wavelength: float = DEFAULT_BASE_WAVELENGTH,
+                  slab_elastic_modes: int = DEFAULT_SLAB_ELASTIC_MODES) -> ModeCounts:
         """Counts from the shortest modal wavelengths kept (m): mode k has wavelength 2L/k."""
         check_range("rail_wavelength", rail_wavelength, 0.0, lo_open=True, unit="m")
         check_range("base_wavelength", base_wavelength, 0.0, lo_open=True, unit="m")

@@ -36,8 +36,10 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from ._pytree import check_range
+from ._types import ArrayLike, RealArrayLike
 from .irregularity import chinese_hsr_psd
 
 __all__ = ["NoiseModel", "carbody_transfer", "transfer_function", "irregularity_response_psd",
@@ -167,14 +169,15 @@ class NoiseModel:
     with its square root); ``sensor_std`` (m/s^2) is white noise.
     """
 
-    eigvals: np.ndarray  # (n,)
-    eigvecs: np.ndarray  # (n, n)
+    eigvals: Float[np.ndarray, " n"]  # m^2/s^4, R's eigenvalues
+    eigvecs: Float[np.ndarray, "n n"]  # R's eigenvectors, one per column
     irregularity_scale: float = 1.0
     sensor_std: float = 0.0
     info: dict = dataclasses.field(default_factory=dict)  # how R was made (fit.json)
 
     @classmethod
-    def from_spectrum(cls, times, f, df, S, info=None) -> NoiseModel:
+    def from_spectrum(cls, times: RealArrayLike, f: Float[np.ndarray, " n_f"], df: float,
+                      S: Float[np.ndarray, " n_f"], info: dict | None = None) -> NoiseModel:
         t = np.asarray(times, float)
         n = t.size
         step = (t[-1] - t[0]) / max(n - 1, 1)
@@ -192,7 +195,7 @@ class NoiseModel:
     def n(self) -> int:
         return self.eigvals.size
 
-    def variances(self):
+    def variances(self) -> Float[np.ndarray, " n"]:
         """(n,) the noise variance along each eigenvector of R."""
         return self.irregularity_scale * self.eigvals + self.sensor_std**2
 
@@ -201,19 +204,19 @@ class NoiseModel:
         """tr(Sigma) / n (m^2/s^4)."""
         return float(np.mean(self.variances()))
 
-    def covariance(self) -> np.ndarray:
+    def covariance(self) -> Float[np.ndarray, "n n"]:
         return (self.eigvecs * self.variances()) @ self.eigvecs.T
 
-    def whiten(self, r):
+    def whiten(self, r: Float[ArrayLike, " n"]) -> Float[Array, " n"]:
         """Sigma^(-1/2) r in the eigenbasis (works on JAX arrays, differentiable in r)."""
         return (jnp.asarray(self.eigvecs).T @ r) / jnp.sqrt(jnp.asarray(self.variances()))
 
-    def neg_log_likelihood(self, r) -> float:
+    def neg_log_likelihood(self, r: Float[ArrayLike, " n"]) -> float:
         c2 = (self.eigvecs.T @ np.asarray(r)) ** 2
         var = self.variances()
         return 0.5 * float(np.sum(c2 / var + np.log(2 * np.pi * var)))
 
-    def estimate(self, r, *, floor=1e-9) -> NoiseModel:
+    def estimate(self, r: Float[ArrayLike, " n"], *, floor: float = 1e-9) -> NoiseModel:
         """The hyperparameters that maximise the likelihood of residual ``r`` (m/s^2)
         (``ml_levels``); refused when the record cannot tell the irregularity level."""
         r = np.asarray(r, float)
@@ -232,7 +235,7 @@ class NoiseModel:
                 "noise='white' (--noise white)")
         return est
 
-    def level_std(self):
+    def level_std(self) -> tuple[float, float]:
         """Standard deviations of (``irregularity_scale``, ``sensor_std``) at these levels,
         from the Fisher information of the two variance parameters (the Cramer-Rao bound):
         ``I = 1/2 sum_k d_a v_k d_b v_k / v_k^2`` over the variances ``v_k``."""

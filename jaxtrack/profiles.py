@@ -19,13 +19,16 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from ._pytree import check_range
-from .settlement import CosineSettlement, FreeFormSettlement, SettlementSum
+from ._types import ArrayLike, RealArrayLike, RealScalarLike
+from .settlement import AbstractSettlement, CosineSettlement, FreeFormSettlement, SettlementSum
 
 __all__ = ["AbstractProfile", "CosineProfile", "FreeProfile", "DEFAULT_WAVELENGTH_RANGE", "DEFAULT_NODE_SPACING",
            "DEFAULT_SMOOTHNESS"]
@@ -98,22 +101,22 @@ class AbstractProfile(abc.ABC):
     def shortest(self) -> float: ...
 
     @abc.abstractmethod
-    def to_physical(self, theta): ...
+    def to_physical(self, theta: Float[ArrayLike, " n_params"]) -> Float[Array, " n_params"]: ...
 
     @abc.abstractmethod
-    def to_unconstrained(self, p): ...
+    def to_unconstrained(self, p: RealArrayLike) -> Float[Array, " n_params"]: ...
 
     @abc.abstractmethod
-    def settlement(self, p): ...
+    def settlement(self, p: Float[ArrayLike, " n_params"]) -> AbstractSettlement: ...
 
     @abc.abstractmethod
-    def penalty(self, p): ...
+    def penalty(self, p: Float[ArrayLike, " n_params"]) -> Float[Array, ""]: ...
 
     @abc.abstractmethod
-    def grid(self): ...
+    def grid(self) -> Float[np.ndarray, "n n_params"]: ...
 
     @abc.abstractmethod
-    def describe(self, p) -> str: ...
+    def describe(self, p: RealArrayLike) -> str: ...
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,13 +160,13 @@ class CosineProfile(AbstractProfile):
         return self.wavelength_bounds[0]
 
     @property
-    def wavelength_bounds(self):
+    def wavelength_bounds(self) -> tuple[float, float]:
         """The wavelength range actually allowed: capped at the window length."""
         lo, hi = _check_window(self.window)
         wl, wh = (float(v) for v in self.wavelength_range)
         return wl, min(wh, hi - lo)
 
-    def to_physical(self, theta):
+    def to_physical(self, theta: Float[ArrayLike, " n_params"]) -> Float[Array, " n_params"]:
         lo, hi = _check_window(self.window)
         wl, wh = self.wavelength_bounds
         t = jnp.reshape(theta, (self.count, 3))
@@ -172,7 +175,7 @@ class CosineProfile(AbstractProfile):
         centre = lo + 0.5 * wave + (hi - lo - wave) * jax.nn.sigmoid(t[:, 2])
         return jnp.stack([amp, wave, centre], axis=1).ravel()
 
-    def to_unconstrained(self, p):
+    def to_unconstrained(self, p: RealArrayLike) -> Float[Array, " n_params"]:
         """The inverse map; raises if ``p`` lies outside the bounds."""
         lo, hi = _check_window(self.window)
         wl, wh = self.wavelength_bounds
@@ -188,19 +191,21 @@ class CosineProfile(AbstractProfile):
         t_centre = _logit((centre - lo - 0.5 * wave) / (hi - lo - wave))
         return jnp.asarray(np.stack([t_amp, t_wave, t_centre], axis=1).ravel())
 
-    def settlement(self, p):
+    def settlement(self, p: Float[ArrayLike, " n_params"]) -> AbstractSettlement:
         parts = tuple(CosineSettlement(p[3 * k], p[3 * k + 1], p[3 * k + 2])
                       for k in range(self.count))
         return parts[0] if self.count == 1 else SettlementSum(parts)
 
-    def penalty(self, p):
+    def penalty(self, p: Float[ArrayLike, " n_params"]) -> Float[Array, ""]:
         return jnp.zeros((), jnp.result_type(p))
 
-    def scaled(self, p, c):
+    def scaled(self, p: Float[ArrayLike, " n_params"],
+               c: RealScalarLike) -> Float[Array, " n_params"]:
         """``p`` with every amplitude times ``c`` (the settlement times c)."""
         return jnp.asarray(p).reshape(self.count, 3).at[:, 0].multiply(c).ravel()
 
-    def grid(self, amplitudes=DEFAULT_GRID_AMPLITUDES, n_wavelengths=4, n_centres=12):
+    def grid(self, amplitudes: Sequence[float] = DEFAULT_GRID_AMPLITUDES, n_wavelengths: int = 4,
+             n_centres: int = 12) -> Float[np.ndarray, "n n_params"]:
         """Multi-start points (n, n_params) in physical units.
 
         One cosine: every amplitude x wavelength (geometric over the bounds)
@@ -222,7 +227,7 @@ class CosineProfile(AbstractProfile):
                     rows.append(np.ravel([[a, w, lo + 0.5 * w + span * f] for f in fracs]))
         return np.asarray(rows)
 
-    def describe(self, p) -> str:
+    def describe(self, p: RealArrayLike) -> str:
         p = np.asarray(p).reshape(self.count, 3)
         return "; ".join(f"A {1e3 * a:.3f} mm, s {w:.3f} m, c {c:.3f} m" for a, w, c in p)
 
@@ -277,12 +282,12 @@ class FreeProfile(AbstractProfile):
     def names(self) -> tuple:
         return tuple(f"z_{k + 1}" for k in range(self.n_params))
 
-    def to_physical(self, theta):
+    def to_physical(self, theta: Float[ArrayLike, " n_params"]) -> Float[Array, " n_params"]:
         if self.nonnegative:
             return self.value_scale * jax.nn.softplus(theta)
         return self.value_scale * theta
 
-    def to_unconstrained(self, p):
+    def to_unconstrained(self, p: RealArrayLike) -> Float[Array, " n_params"]:
         p = np.asarray(p, float)
         if not self.nonnegative:
             check_range("start settlement", p, unit="m")
@@ -290,26 +295,28 @@ class FreeProfile(AbstractProfile):
         check_range("start settlement", p, 0.0, unit="m")
         return jnp.asarray(_softplus_inv(np.maximum(p, _FLOOR) / self.value_scale))
 
-    def settlement(self, p):
+    def settlement(self, p: Float[ArrayLike, " n_params"]) -> AbstractSettlement:
         lo, hi = _check_window(self.window)
         return FreeFormSettlement(p, start=lo, stop=hi)
 
-    def penalty(self, p):
+    def penalty(self, p: Float[ArrayLike, " n_params"]) -> Float[Array, ""]:
         z = jnp.concatenate([jnp.zeros(1), p, jnp.zeros(1)])
         d2 = z[:-2] - 2.0 * z[1:-1] + z[2:]
         return self.smoothness * jnp.sum(d2**2) / self.h**3
 
-    def scaled(self, p, c):
+    def scaled(self, p: Float[ArrayLike, " n_params"],
+               c: RealScalarLike) -> Float[Array, " n_params"]:
         """``p`` times ``c``; the penalty is quadratic in p."""
         return jnp.asarray(p) * c
 
-    def grid(self, amplitudes=DEFAULT_GRID_AMPLITUDES, n_wavelengths=4, n_centres=12):
+    def grid(self, amplitudes: Sequence[float] = DEFAULT_GRID_AMPLITUDES, n_wavelengths: int = 4,
+             n_centres: int = 12) -> Float[np.ndarray, "n n_params"]:
         """Multi-start points: the one-cosine grid sampled at the nodes."""
         cos = CosineProfile(self.window)
         P = cos.grid(amplitudes, n_wavelengths, n_centres)
         return np.asarray([np.asarray(cos.settlement(q)(jnp.asarray(self.nodes))) for q in P])
 
-    def describe(self, p) -> str:
+    def describe(self, p: RealArrayLike) -> str:
         p = np.asarray(p)
         k = int(np.argmax(p))
         return f"peak {1e3 * p[k]:.3f} mm at {self.nodes[k]:.2f} m"

@@ -15,6 +15,9 @@ import math
 import pathlib
 
 import numpy as np
+from jaxtyping import Float
+
+from ._types import PathLike, RealArrayLike
 
 __all__ = ["Record", "read_record", "read_trajectory", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
            "MAX_POSITION_DEVIATION", "MAX_STEP_RATIO"]
@@ -39,9 +42,9 @@ MAX_POSITION_DEVIATION = 0.5
 class Record:
     """A checked record: times (s), accelerations (m/s^2), optional positions (m)."""
 
-    time: np.ndarray  # (n,) s, strictly increasing
-    acc: np.ndarray  # (n,) m/s^2, car-body vertical acceleration, z down (the dynamic part)
-    position: np.ndarray | None = None  # (n,) m, the leading wheelset along the line
+    time: Float[np.ndarray, " n"]  # s, strictly increasing
+    acc: Float[np.ndarray, " n"]  # m/s^2, car-body vertical acceleration, z down (the dynamic part)
+    position: Float[np.ndarray, " n"] | None = None  # m, the leading wheelset along the line
     source: str = "record"  # for error messages: the file name
 
     def __post_init__(self):
@@ -52,7 +55,7 @@ class Record:
         return int(self.time.size)
 
     @property
-    def elapsed(self) -> np.ndarray:
+    def elapsed(self) -> Float[np.ndarray, " n"]:
         """Times relative to the first sample (s): the model starts there."""
         return self.time - self.time[0]
 
@@ -75,7 +78,8 @@ class Record:
                 "gap(s) in all); samples are missing there: fit the parts on either side as "
                 "separate records")
 
-    def kinematics(self, speed=None, x0=None):
+    def kinematics(self, speed: float | None = None,
+                   x0: float | None = None) -> tuple[float, float, float, float]:
         """``(speed, x0, acceleration, jerk)`` of the leading wheelset at the first sample (m/s,
         m, m/s^2, m/s^3): the motion ``x(t) = x0 + speed t + acceleration t^2/2 + jerk t^3/6``
         the model follows.
@@ -122,13 +126,14 @@ class Record:
                                  f"position_m column, which gives {fitted:.6g} {unit}")
         return float(v0), float(x0_fit), float(acc), float(jerk)
 
-    def speed_range(self, speed=None, x0=None):
+    def speed_range(self, speed: float | None = None,
+                    x0: float | None = None) -> tuple[float, float]:
         """(lowest, highest) speed of the leading wheelset over the record (m/s)."""
         v0, _, acc, jerk = self.kinematics(speed, x0)
         return speed_range(self.elapsed, v0, acc, jerk)
 
 
-def speed_range(t, v0, acc, jerk):
+def speed_range(t: RealArrayLike, v0: float, acc: float, jerk: float) -> tuple[float, float]:
     """(lowest, highest) of the cubic motion's speed v0 + acc t + jerk t^2 / 2 over ``t`` (m/s)."""
     v = v0 + acc * np.asarray(t) + 0.5 * jerk * np.asarray(t) ** 2
     return float(np.min(v)), float(np.max(v))
@@ -158,7 +163,7 @@ def _check_series(time, acc, position, source):
                          f"({time[row]!r} s) does not follow row {row + 1} ({time[row - 1]!r} s)")
 
 
-def read_record(path) -> Record:
+def read_record(path: PathLike) -> Record:
     """Read and check a record CSV (header row, then one sample per row).
 
     Args:
@@ -174,7 +179,7 @@ def read_record(path) -> Record:
                   source=source)
 
 
-def read_trajectory(path):
+def read_trajectory(path: PathLike) -> tuple[Float[np.ndarray, " n"], Float[np.ndarray, " n"]]:
     """``(t, x)``: a speed profile's CSV (``time_s``, ``position_m`` of the leading wheelset),
     checked: at least two rows, finite, both columns increasing."""
     cols, source = _read_columns(path, TRAJECTORY_COLUMNS, (), "trajectory")
@@ -239,7 +244,7 @@ def _read_columns(path, required, optional, what):
     return cols, source
 
 
-def write_record(path, record: Record) -> None:
+def write_record(path: PathLike, record: Record) -> None:
     """Write ``record`` in the format ``read_record`` reads (full float64 precision).
 
     Args:

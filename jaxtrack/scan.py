@@ -69,11 +69,14 @@ import dataclasses
 import functools
 import math
 import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec
+from jaxtyping import Float
 
 from ._pytree import check_range
 from .contact import SmoothContact
@@ -91,6 +94,12 @@ from .scenario import Scenario
 from .settlement import CosineSettlement, FreeFormSettlement, SettlementSum, UniformSettlement
 from .track import Track
 from .vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from ._types import KeyLike
+    from .contact import ContactLaw
+    from .inverse import FitResult
+    from .modal import ModeCounts
 
 __all__ = ["ScanResult", "scan", "TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "SPEED_BIN",
            "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM", "DEFAULT_WAVELENGTHS",
@@ -149,7 +158,7 @@ class DetectionFit:
     """A detection's fit: ``result`` on the record's samples ``first`` to ``first + n``, in
     model coordinates ``shift`` m behind the record's (whole slabs)."""
 
-    result: object  # inverse.FitResult
+    result: FitResult
     first: int
     shift: float
 
@@ -159,12 +168,12 @@ class ScanResult:
     """What a scan found. Positions are the record's (m), SI inside."""
 
     detections: list  # one dict per detection (see ``rows``)
-    position: np.ndarray  # (K,) m, settlement centre each window's statistic refers to
-    statistic: np.ndarray  # (K,) largest LR over the wavelengths
-    wavelength: np.ndarray  # (K,) m, the wavelength that gave it
+    position: Float[np.ndarray, " n_windows"]  # m, the centre each window's statistic is of
+    statistic: Float[np.ndarray, " n_windows"]  # largest LR over the wavelengths
+    wavelength: Float[np.ndarray, " n_windows"]  # m, the wavelength that gave it
     threshold: float  # the likelihood-ratio statistic a detection exceeds
     false_alarm_rate: float  # per km, asked for
-    fits: list  # DetectionFit per detection (None where it was not fitted)
+    fits: list[DetectionFit | None]  # per detection (None where it was not fitted)
     noise_levels: dict  # irregularity scale and sensor std of both rounds
     gaps: list  # (t0, t1) s where samples were missing (skipped)
     info: dict  # settings, kinematics, timings
@@ -381,10 +390,14 @@ def _circulant_eigenvalues(f, df, S, rate, size):
 # --- the scan ----------------------------------------------------------------------------
 
 
-def scan(record: Record, *, vehicle=None, track=None, modes=None, dt=DEFAULT_DT,
-         contact=None, sensor_offset=0.0, wavelengths=DEFAULT_WAVELENGTHS,
-         false_alarm_rate=DEFAULT_FALSE_ALARM_RATE, calibration_km=DEFAULT_CALIBRATION_KM,
-         profile="cosine", key=None, fit_detections=True, progress=print) -> ScanResult:
+def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None = None,
+         modes: ModeCounts | None = None, dt: float = DEFAULT_DT,
+         contact: ContactLaw | None = None, sensor_offset: float = 0.0,
+         wavelengths: Sequence[float] = DEFAULT_WAVELENGTHS,
+         false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+         calibration_km: int = DEFAULT_CALIBRATION_KM, profile: str = "cosine",
+         key: KeyLike | None = None, fit_detections: bool = True,
+         progress: Callable[[str], object] | None = print) -> ScanResult:
     """Scan ``record`` for settlements (see the module docstring).
 
     ``track`` is the model's segment (default ``Track(n_slabs=SCAN_SLABS)``, slabs

@@ -15,15 +15,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
 from ._pytree import pytree_dataclass
-from .contact import Bilateral, BilateralShare, ExactContact
+from ._types import Profile, RealScalarLike
+from .contact import Bilateral, BilateralShare, ContactLaw, ExactContact
 from .dynamics import CLEARANCE, DEFAULT_SPEED, DEFAULT_X0
 from .irregularity import IrregularitySum
-from .settlement import UniformSettlement
-from .track import Track
+from .settlement import AbstractSettlement, UniformSettlement
+from .track import AbstractTrack, Track
 from .vehicle import AbstractVehicle, Vehicle
 from .wheelrail import Hertz
 
@@ -49,16 +51,16 @@ class Scenario:
     wheel radius).
     """
 
-    track: Track = Track()  # the track (any AbstractTrack)
+    track: AbstractTrack = Track()  # the track (any AbstractTrack)
     vehicle: AbstractVehicle = Vehicle()
-    settlement: object = UniformSettlement(0.0)
-    speed: float = DEFAULT_SPEED
-    contact: object = ExactContact()
-    irregularity: object = None
-    hertz: object = None
-    x0: float = DEFAULT_X0
-    acceleration: float = 0.0
-    jerk: float = 0.0
+    settlement: AbstractSettlement = UniformSettlement(0.0)
+    speed: RealScalarLike = DEFAULT_SPEED
+    contact: ContactLaw = ExactContact()
+    irregularity: Profile | None = None
+    hertz: Hertz | None = None
+    x0: RealScalarLike = DEFAULT_X0
+    acceleration: RealScalarLike = 0.0
+    jerk: RealScalarLike = 0.0
 
     def __post_init__(self):
         if self.settlement is None:  # None means level subgrade, as everywhere else
@@ -73,7 +75,7 @@ class Scenario:
         return Hertz.worn(self.vehicle.wheel_radius) if self.hertz is None else self.hertz
 
     @property
-    def section(self):
+    def section(self) -> tuple[RealScalarLike, RealScalarLike] | None:
         """The settled section (lo, hi) m, wherever the settlement acts (subgrade or rail)."""
         section = getattr(self.settlement, "section", None)
         if section is None and isinstance(self.irregularity, IrregularitySum):
@@ -82,7 +84,7 @@ class Scenario:
             section = sections[0] if sections else None
         return section
 
-    def replace(self, **changes) -> Scenario:
+    def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)
 
     def perfect_contact(self) -> Scenario:
@@ -92,7 +94,7 @@ class Scenario:
         return self.replace(contact=Bilateral(), settlement=UniformSettlement(0.0),
                             irregularity=IrregularitySum(parts))
 
-    def with_perfect_contact(self) -> tuple:
+    def with_perfect_contact(self) -> tuple[Scenario, Scenario]:
         """``(run, comparison)``: this scenario and ``perfect_contact()``, built as one pytree
         structure so that both run in one compiled program (one trace, one compilation, one
         trace of the time-step check): the law with its bilateral share as a leaf (0, 1;
@@ -112,7 +114,8 @@ class Scenario:
         return run, comparison
 
 
-def layout_for(vehicle, wavelength: float, centre: float = 70.0):
+def layout_for(vehicle: AbstractVehicle, wavelength: float,
+               centre: float = 70.0) -> tuple[Track, float, float]:
     """``(track, x0, centre)``: the paper's layout (x0 = 32.5 m, section centred at 70 m on a
     150 m track) moved and lengthened for a longer vehicle.
 

@@ -16,8 +16,10 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from ._pytree import _concrete, check_finite, check_positive, check_range, pytree_dataclass, static
+from ._types import ArrayLike
 
 __all__ = [
     "AbstractSettlement",
@@ -34,7 +36,7 @@ class AbstractSettlement(abc.ABC):
     """A settlement profile Z_0(x): see the module docstring."""
 
     @abc.abstractmethod
-    def __call__(self, x): ...
+    def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]: ...
 
     @property
     @abc.abstractmethod
@@ -63,7 +65,7 @@ class CosineSettlement(AbstractSettlement):
         check_positive("CosineSettlement.wavelength", self.wavelength, "m")
         check_finite("CosineSettlement.centre", self.centre, "m")
 
-    def __call__(self, x):
+    def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         u = (x - self.centre) / self.wavelength
         inside = jnp.abs(u) < 0.5
         # where() on the argument too, so the gradient outside the section is 0, not NaN*0
@@ -83,9 +85,9 @@ class CosineSettlement(AbstractSettlement):
 class SettlementSum(AbstractSettlement):
     """The sum of several profiles."""
 
-    parts: tuple  # the settlement profiles summed
+    parts: tuple[AbstractSettlement, ...]  # the settlement profiles summed
 
-    def __call__(self, x):
+    def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return sum(p(x) for p in self.parts)
 
     @property
@@ -132,7 +134,7 @@ class FreeFormSettlement(AbstractSettlement):
         n = np.shape(self.values)[-1]
         return np.linspace(self.start, self.stop, n + 2)
 
-    def __call__(self, x):
+    def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         v = jnp.concatenate([jnp.zeros(1), jnp.asarray(self.values), jnp.zeros(1)])
         return jnp.interp(x, jnp.asarray(self.nodes), v, left=0.0, right=0.0)
 
@@ -159,7 +161,7 @@ class UniformSettlement(AbstractSettlement):
     def __post_init__(self):
         check_finite("UniformSettlement.depth", self.depth, "m")
 
-    def __call__(self, x):
+    def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return jnp.full(jnp.shape(x), self.depth, dtype=jnp.result_type(self.depth, x))
 
     section = None

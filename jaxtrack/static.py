@@ -31,11 +31,13 @@ import functools
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, Float
 
 from ._pytree import check_finite, check_range, enforce, pytree_dataclass, static
-from .contact import ExactContact
+from ._types import ArrayLike
+from .contact import ContactLaw, ExactContact
 from .fixed_point import RESULTS, fixed_point
-from .settlement import as_settlement, check_on_track
+from .settlement import AbstractSettlement, as_settlement, check_on_track
 from .track import AbstractTrack
 
 __all__ = ["StaticResult", "solve_static", "rail_deflection_at", "base_deflection_at"]
@@ -45,37 +47,37 @@ __all__ = ["StaticResult", "solve_static", "rail_deflection_at", "base_deflectio
 class StaticResult:
     """The settled track. SI units; z positive downward; forces compression positive."""
 
-    x_rail: jnp.ndarray  # (N,) m, fastener positions
-    z_rail: jnp.ndarray  # (N,) m
-    x_slab: jnp.ndarray  # (n_slabs, N2) m
-    z_slab: jnp.ndarray  # (n_slabs, N2) m
-    x_base: jnp.ndarray  # (M,) m
-    z_base: jnp.ndarray  # (M,) m
-    settlement: jnp.ndarray  # (M,) Z_0 at the subgrade nodes, m
-    gap: jnp.ndarray  # (M,) void between base and settled subgrade, max(Z_0 - Z_b, 0), m
-    contact: jnp.ndarray  # (M,) engagement H in [0, 1] (exactly 0/1 for ExactContact)
-    fastener_force: jnp.ndarray  # (N,) N
-    mortar_force: jnp.ndarray  # (n_slabs, N2) N
-    subgrade_force: jnp.ndarray  # (M,) N
-    end_reactions: jnp.ndarray  # (4,) N: rail left, rail right, base left, base right
-    rail_loads_x: jnp.ndarray  # (P,) m, external point loads on the rail
-    rail_loads: jnp.ndarray  # (P,) N, downward
+    x_rail: Float[Array, " N"]  # m, fastener positions
+    z_rail: Float[Array, " N"]  # m
+    x_slab: Float[Array, "n_slabs N2"]  # m
+    z_slab: Float[Array, "n_slabs N2"]  # m
+    x_base: Float[Array, " M"]  # m
+    z_base: Float[Array, " M"]  # m
+    settlement: Float[Array, " M"]  # Z_0 at the subgrade nodes, m
+    gap: Float[Array, " M"]  # void between base and settled subgrade, max(Z_0 - Z_b, 0), m
+    contact: Float[Array, " M"]  # engagement H in [0, 1] (exactly 0/1 for ExactContact)
+    fastener_force: Float[Array, " N"]  # N
+    mortar_force: Float[Array, "n_slabs N2"]  # N
+    subgrade_force: Float[Array, " M"]  # N
+    end_reactions: Float[Array, " 4"]  # N: rail left, rail right, base left, base right
+    rail_loads_x: Float[Array, " P"]  # m, external point loads on the rail
+    rail_loads: Float[Array, " P"]  # N, downward
     iterations: jnp.ndarray  # contact iterations (linear solves) until convergence
     converged: jnp.ndarray  # bool
     cycling: jnp.ndarray  # bool: the contact set alternated between two states
     result: jnp.ndarray  # a fixed_point.RESULTS code (invalid_input only with throw=False)
     track: AbstractTrack  # what was solved: the read-outs and plots take the result alone
-    settlement_profile: object  # the settlement profile (``settlement`` is its nodal values)
+    settlement_profile: AbstractSettlement  # the settlement profile (``settlement`` is its nodal values)
     max_iter: int = static(100)  # the contact iterations allowed
 
 
 def solve_static(
     track: AbstractTrack,
-    settlement=None,
+    settlement: AbstractSettlement | None = None,
     *,
-    contact=None,
-    rail_loads_x=None,
-    rail_loads=None,
+    contact: ContactLaw | None = None,
+    rail_loads_x: Float[ArrayLike, " P"] | None = None,
+    rail_loads: Float[ArrayLike, " P"] | None = None,
     max_iter: int = 100,
     tol: float = 1e-10,
     throw: bool = True,
@@ -162,7 +164,8 @@ def _solve(track, settlement, contact, load_x, load_p, ok, max_iter, tol):
         max_iter=max_iter)
 
 
-def rail_deflection_at(result: StaticResult, x):
+def rail_deflection_at(result: StaticResult,
+                       x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
     """Rail deflection (m) at any positions ``x`` (m) from the fastener forces (Eq. 1).
 
     Args:
@@ -175,7 +178,8 @@ def rail_deflection_at(result: StaticResult, x):
     return result.track.rail_deflection_at(result, x)
 
 
-def base_deflection_at(result: StaticResult, x):
+def base_deflection_at(result: StaticResult,
+                       x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
     """Base deflection (m) at any positions ``x`` (m) from the mortar and subgrade forces (Eq. 5).
 
     Args:

@@ -20,9 +20,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jaxtyping import Float, Int
 
 from ._pytree import check_range
-from .contact import ExactContact
+from ._types import RealArrayLike
+from .contact import ContactLaw, ExactContact
 from .dynamics import DEFAULT_DT, DEFAULT_SPEED, DEFAULT_X0, check_time_step, plan_run, simulate
 from .metrics import unloading_rate, unsupported_length
 from .modal import ModeCounts
@@ -30,7 +32,7 @@ from .scenario import Scenario, layout_for
 from .settlement import CosineSettlement, check_on_track
 from .static import solve_static
 from .track import Track
-from .vehicle import Vehicle
+from .vehicle import Train, Vehicle
 from .wheelrail import Hertz
 
 __all__ = ["SweepResult", "sweep", "settlement_limits", "SWEEP_METRICS", "DEFAULT_LIMITS",
@@ -67,14 +69,14 @@ DEFAULT_MEMORY_BUDGET = 2.0e9  # bytes a batch of runs may hold at once
 class SweepResult:
     """Metrics (SI) on the grid: each array has shape (n_speed, n_wavelength, n_amplitude)."""
 
-    amplitudes: np.ndarray  # m
-    wavelengths: np.ndarray  # m
-    speeds: np.ndarray  # m/s
-    metrics: dict  # name -> (n_speed, n_wavelength, n_amplitude) array, SI (see metrics)
+    amplitudes: Float[np.ndarray, " n_amplitude"]  # m
+    wavelengths: Float[np.ndarray, " n_wavelength"]  # m
+    speeds: Float[np.ndarray, " n_speed"]  # m/s
+    metrics: dict[str, Float[np.ndarray, "n_speed n_wavelength n_amplitude"]]  # SI (see metrics)
     duration: float  # s, common to every case
     seconds: float  # wall time of the sweep
 
-    def rows(self):
+    def rows(self) -> list[dict[str, float]]:
         """One dict per case, in the order speed, wavelength, amplitude."""
         out = []
         for i, v in enumerate(self.speeds):
@@ -87,14 +89,14 @@ class SweepResult:
 
 
 def sweep(
-    amplitudes,
-    wavelengths,
-    speeds=(DEFAULT_SPEED,),
+    amplitudes: RealArrayLike,
+    wavelengths: RealArrayLike,
+    speeds: RealArrayLike = (DEFAULT_SPEED,),
     *,
     track: Track | None = None,
-    vehicle: Vehicle | None = None,
+    vehicle: Vehicle | Train | None = None,
     centre: float = 70.0,
-    contact=None,
+    contact: ContactLaw | None = None,
     x0: float | None = None,
     duration: float | None = None,
     dt: float = DEFAULT_DT,
@@ -288,7 +290,9 @@ def _room_for_the_fastest(track, vehicle, *, x0, speed, dt, duration):
     return dataclasses.replace(track, n_slabs=track.n_slabs + extra) if extra else track
 
 
-def settlement_limits(result: SweepResult, limits: dict | None = None):
+def settlement_limits(
+    result: SweepResult, limits: dict[str, float] | None = None
+) -> tuple[Float[np.ndarray, "n_speed n_wavelength"], Int[np.ndarray, "n_speed n_wavelength"]]:
     """Largest acceptable amplitude (m) for each (speed, wavelength): shape (n_speed, n_wavelength).
 
     Along the amplitude axis, the first grid point where any metric exceeds its

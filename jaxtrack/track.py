@@ -12,14 +12,21 @@ from __future__ import annotations
 import abc
 import dataclasses
 import functools
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, Int
 
 from . import _crts1
 from ._pytree import check_positive, check_range, pytree_dataclass, static
+from ._types import ArrayLike, Profile
 from .modal import ModeCounts
+
+if TYPE_CHECKING:
+    from .contact import ContactLaw
+    from .static import StaticResult
 
 __all__ = ["AbstractTrack", "Track", "TrackGeometry", "ASSUMED"]
 
@@ -45,12 +52,12 @@ class TrackGeometry(NamedTuple):
 
     x_start: float
     x_end: float
-    x_rail: np.ndarray  # (N,) fastener positions = rail nodes
-    x_slab: np.ndarray  # (n_slabs, N2) mortar nodes on each slab
-    slab_centre: np.ndarray  # (n_slabs,)
-    x_base: np.ndarray  # (M,) subgrade nodes on the base, ends excluded
-    fastener_slab_node: np.ndarray  # (N,) flat index into x_slab under each fastener
-    slab_base_node: np.ndarray  # (n_slabs * N2,) index into x_base under each mortar node
+    x_rail: Float[np.ndarray, " N"]  # fastener positions = rail nodes
+    x_slab: Float[np.ndarray, "n_slabs N2"]  # mortar nodes on each slab
+    slab_centre: Float[np.ndarray, " n_slabs"]
+    x_base: Float[np.ndarray, " M"]  # subgrade nodes on the base, ends excluded
+    fastener_slab_node: Int[np.ndarray, " N"]  # flat index into x_slab under each fastener
+    slab_base_node: Int[np.ndarray, " n_slabs*N2"]  # index into x_base under each mortar node
 
 
 class AbstractTrack(abc.ABC):
@@ -80,7 +87,7 @@ class AbstractTrack(abc.ABC):
 
     @property
     @abc.abstractmethod
-    def geometry(self): ...
+    def geometry(self) -> TrackGeometry: ...
 
     @property
     @abc.abstractmethod
@@ -91,28 +98,34 @@ class AbstractTrack(abc.ABC):
         return self.x_end - self.x_start
 
     @abc.abstractmethod
-    def static_operators(self, load_x, load_p):
+    def static_operators(self, load_x: Float[Array, " P"],
+                         load_p: Float[Array, " P"]) -> _crts1.StaticOperators:
         """``_crts1.StaticOperators`` for rail point loads ``load_p`` (N) at ``load_x`` (m)."""
 
     @abc.abstractmethod
-    def static_fields(self, contact, ops, z_b, z0, line, load_x, load_p) -> dict:
+    def static_fields(self, contact: ContactLaw, ops: _crts1.StaticOperators,
+                      z_b: Float[Array, " M"], z0: Float[Array, " M"],
+                      line: Callable[[ArrayLike], Array], load_x: Float[Array, " P"],
+                      load_p: Float[Array, " P"]) -> dict[str, Array]:
         """``StaticResult`` layer fields from the subgrade-node solution ``z_b`` (m,
         relative to ``line``) over the settlement ``z0`` (same frame)."""
 
     @abc.abstractmethod
-    def rail_deflection_at(self, result, x): ...
+    def rail_deflection_at(self, result: StaticResult,
+                           x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]: ...
 
     @abc.abstractmethod
-    def base_deflection_at(self, result, x): ...
+    def base_deflection_at(self, result: StaticResult,
+                           x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]: ...
 
     @abc.abstractmethod
-    def modal(self, modes):
+    def modal(self, modes: ModeCounts) -> _crts1.ModalTrack:
         """The track in modal coordinates with ``modes`` (built inside the caller's trace)."""
 
     @abc.abstractmethod
-    def default_modes(self): ...
+    def default_modes(self) -> ModeCounts: ...
 
-    def end_line(self, settlement):
+    def end_line(self, settlement: Profile) -> Callable[[ArrayLike], Array]:
         """The straight line through ``settlement`` at the track ends (where the supports sit)."""
         x0, length = self.x_start, self.length
         d_left = settlement(jnp.asarray(x0))
@@ -241,19 +254,25 @@ class Track(AbstractTrack):
                 self.mortar_per_slab, float(self.grid_spacing))
 
     # --- the family interface (implemented in jaxtrack._crts1)
-    def static_operators(self, load_x, load_p):
+    def static_operators(self, load_x: Float[Array, " P"],
+                         load_p: Float[Array, " P"]) -> _crts1.StaticOperators:
         return _crts1.static_operators(self, load_x, load_p)
 
-    def static_fields(self, contact, ops, z_b, z0, line, load_x, load_p):
+    def static_fields(self, contact: ContactLaw, ops: _crts1.StaticOperators,
+                      z_b: Float[Array, " M"], z0: Float[Array, " M"],
+                      line: Callable[[ArrayLike], Array], load_x: Float[Array, " P"],
+                      load_p: Float[Array, " P"]) -> dict[str, Array]:
         return _crts1.static_fields(self, contact, ops, z_b, z0, line, load_x, load_p)
 
-    def rail_deflection_at(self, result, x):
+    def rail_deflection_at(self, result: StaticResult,
+                           x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return _crts1.rail_deflection_at(self, result, x)
 
-    def base_deflection_at(self, result, x):
+    def base_deflection_at(self, result: StaticResult,
+                           x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return _crts1.base_deflection_at(self, result, x)
 
-    def modal(self, modes) -> _crts1.ModalTrack:
+    def modal(self, modes: ModeCounts) -> _crts1.ModalTrack:
         return _crts1.ModalTrack(self, modes)
 
     def default_modes(self) -> ModeCounts:

@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import abc
 import math
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from ._pytree import _concrete, check_positive, check_range, pytree_dataclass
 
@@ -45,7 +47,8 @@ class AbstractVehicle(abc.ABC):
     leading wheelset. Read-outs: index arrays into the state (``wheel_dofs``,
     ``carbody_dofs``, ``pitch_dofs``, ``bogie_dofs``) and the floor points'
     arms. ``n_cars`` is None for a single car (results without a car axis), or
-    the number of cars (results with one).
+    the number of cars (results with one): in the shapes of the annotations,
+    ``*cars`` is no axis for a single car and ``(n_cars,)`` for several.
     """
 
     @property
@@ -61,27 +64,28 @@ class AbstractVehicle(abc.ABC):
     def n_cars(self) -> int | None: ...
 
     @abc.abstractmethod
-    def wheel_offsets(self):
+    def wheel_offsets(self) -> Float[Array, " n_wheels"]:
         """(n_wheels,) m, forward +, the leading wheelset at 0, the rest behind (negative)."""
 
     @abc.abstractmethod
-    def accelerations(self, z, v, wheel_forces):
+    def accelerations(self, z: Float[Array, " n_dof"], v: Float[Array, " n_dof"],
+                      wheel_forces: Float[Array, " n_wheels"]) -> Float[Array, " n_dof"]:
         """(n_dof,) accelerations given the state and the wheel-rail forces (n_wheels,) N."""
 
     @abc.abstractmethod
-    def mass_vector(self):
+    def mass_vector(self) -> Float[Array, " n_dof"]:
         """(n_dof,) masses and pitch inertias (kg, kg m^2)."""
 
     @abc.abstractmethod
-    def static_state(self, wheel_seats):
+    def static_state(self, wheel_seats: Float[Array, " n_wheels"]) -> Float[Array, " n_dof"]:
         """(n_dof,) equilibrium with the wheels at ``wheel_seats`` (n_wheels,) m."""
 
     @abc.abstractmethod
-    def static_wheel_loads(self):
+    def static_wheel_loads(self) -> Float[Array, " n_wheels"]:
         """(n_wheels,) N on a level track."""
 
     @abc.abstractmethod
-    def floor_arms(self):
+    def floor_arms(self) -> Float[Array, "*cars 2"]:
         """Arms (m, forward +) of the over-bogie floor points from each car-body centre:
         (2,) for a single car, (n_cars, 2) for several."""
 
@@ -132,12 +136,12 @@ class Vehicle(AbstractVehicle):
     floor_inboard: float = FLOOR_INBOARD  # m, measuring points inboard of each bogie centre
 
     @classmethod
-    def crh3(cls, **changes) -> Vehicle:
+    def crh3(cls, **changes: Any) -> Vehicle:
         """The default: Table 1 with the car-body mass and the two dampers corrected."""
         return cls(**changes)
 
     @classmethod
-    def crh3_table1(cls, **changes) -> Vehicle:
+    def crh3_table1(cls, **changes: Any) -> Vehicle:
         """Table 1 as printed (Cpz = 1.96e5, Csz = 1.96e4 N s/m); car-body mass corrected."""
         dampers = dict(primary_damping=TABLE1_PRIMARY_DAMPING,
                        secondary_damping=TABLE1_SECONDARY_DAMPING)
@@ -174,22 +178,23 @@ class Vehicle(AbstractVehicle):
     pitch_dofs = np.array([1])
     bogie_dofs = np.array([2, 4])
 
-    def wheel_offsets(self):
+    def wheel_offsets(self) -> Float[Array, " n_wheels"]:
         return wheel_offsets(self)
 
-    def accelerations(self, z, v, wheel_forces):
+    def accelerations(self, z: Float[Array, " n_dof"], v: Float[Array, " n_dof"],
+                      wheel_forces: Float[Array, " n_wheels"]) -> Float[Array, " n_dof"]:
         return vehicle_accelerations(self, z, v, wheel_forces)
 
-    def mass_vector(self):
+    def mass_vector(self) -> Float[Array, " n_dof"]:
         return vehicle_mass_vector(self)
 
-    def static_state(self, wheel_seats):
+    def static_state(self, wheel_seats: Float[Array, " n_wheels"]) -> Float[Array, " n_dof"]:
         return vehicle_static_state(self, wheel_seats)
 
-    def static_wheel_loads(self):
+    def static_wheel_loads(self) -> Float[Array, " n_wheels"]:
         return jnp.full(4, self.static_wheel_load)
 
-    def floor_arms(self):
+    def floor_arms(self) -> Float[Array, "*cars 2"]:
         return floor_arms(self)
 
 
@@ -217,7 +222,8 @@ class Train(AbstractVehicle):
                     "(longer than a car's wheelsets span)")
 
     @classmethod
-    def of(cls, n: int, vehicle: Vehicle | None = None, car_spacing: float = CRH3_CAR_LENGTH):
+    def of(cls, n: int, vehicle: Vehicle | None = None,
+           car_spacing: float = CRH3_CAR_LENGTH) -> Train:
         """``n`` identical cars (``Vehicle()`` by default)."""
         check_range("cars", n, 1)
         return cls(cars=(Vehicle() if vehicle is None else vehicle,) * int(n),
@@ -257,26 +263,27 @@ class Train(AbstractVehicle):
         """(n_wheels,) N."""
         return self.static_wheel_loads()
 
-    def wheel_offsets(self):
+    def wheel_offsets(self) -> Float[Array, " n_wheels"]:
         return jnp.concatenate([c.wheel_offsets() - k * self.car_spacing
                                 for k, c in enumerate(self.cars)])
 
-    def accelerations(self, z, v, wheel_forces):
+    def accelerations(self, z: Float[Array, " n_dof"], v: Float[Array, " n_dof"],
+                      wheel_forces: Float[Array, " n_wheels"]) -> Float[Array, " n_dof"]:
         return jnp.concatenate([c.accelerations(z[10 * k:10 * k + 10], v[10 * k:10 * k + 10],
                                                 wheel_forces[4 * k:4 * k + 4])
                                 for k, c in enumerate(self.cars)])
 
-    def mass_vector(self):
+    def mass_vector(self) -> Float[Array, " n_dof"]:
         return jnp.concatenate([c.mass_vector() for c in self.cars])
 
-    def static_state(self, wheel_seats):
+    def static_state(self, wheel_seats: Float[Array, " n_wheels"]) -> Float[Array, " n_dof"]:
         return jnp.concatenate([c.static_state(wheel_seats[4 * k:4 * k + 4])
                                 for k, c in enumerate(self.cars)])
 
-    def static_wheel_loads(self):
+    def static_wheel_loads(self) -> Float[Array, " n_wheels"]:
         return jnp.concatenate([c.static_wheel_loads() for c in self.cars])
 
-    def floor_arms(self):
+    def floor_arms(self) -> Float[Array, "*cars 2"]:
         return jnp.stack([c.floor_arms() for c in self.cars])
 
 

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jaxtyping import Array, Float
 
 from ._pytree import check_positive, pytree_dataclass
+from ._types import ArrayLike, RealScalarLike
 
 __all__ = ["Hertz"]
 
@@ -23,24 +25,24 @@ class Hertz:
         check_positive("Hertz.G", self.G, "m/N^(2/3)")
 
     @classmethod
-    def worn(cls, radius=0.43):
+    def worn(cls, radius: RealScalarLike = 0.43) -> Hertz:
         return cls(3.86e-8 * radius**-0.115)
 
     @classmethod
-    def conical(cls, radius=0.43):
+    def conical(cls, radius: RealScalarLike = 0.43) -> Hertz:
         return cls(4.57e-8 * radius**-0.149)
 
-    def force(self, delta):
+    def force(self, delta: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         # double where: the power's derivative is evaluated only on compressed
         # contacts, so the gradient is exactly 0 (not NaN) at and beyond separation
         on = delta > 0
         d = jnp.where(on, delta, 1.0)
         return jnp.where(on, (d / self.G) ** 1.5, 0.0)
 
-    def compression(self, force):
+    def compression(self, force: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         """Static compression (m) under a wheel load (N)."""
         return self.G * force ** (2.0 / 3.0)
 
-    def stiffness(self, force):
+    def stiffness(self, force: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         """dp/d(delta) at a wheel load (N), N/m."""
         return 1.5 * force ** (1.0 / 3.0) / self.G

@@ -100,3 +100,34 @@ def test_every_public_argument_is_documented():
                 continue
             undocumented.append(f"{name}({p})")
     assert not undocumented, undocumented
+
+
+def test_the_public_api_is_annotated():
+    """Every parameter and return of each public function, and of each public method of
+    the public classes, carries a type annotation; every annotation resolves."""
+    import inspect
+    import typing
+
+    bare, unresolved = [], []
+    for name in jt.__all__:
+        obj = getattr(jt, name)
+        if inspect.isfunction(obj):
+            funcs = [(name, obj)]
+        elif inspect.isclass(obj):
+            funcs = [(f"{name}.{k}", v) for k, v in vars(obj).items()
+                     if inspect.isfunction(v) and not k.startswith("_")]
+        else:
+            continue
+        for label, f in funcs:
+            sig = inspect.signature(f)
+            bare += [f"{label}({p})" for p, par in sig.parameters.items()
+                     if p not in ("self", "cls") and par.annotation is inspect.Parameter.empty]
+            if sig.return_annotation is inspect.Signature.empty:
+                bare.append(f"{label} -> ?")
+            try:
+                typing.get_type_hints(f, localns=vars(jt))
+            except Exception as err:  # a name only importable under TYPE_CHECKING is fine
+                if not isinstance(err, NameError):
+                    unresolved.append(f"{label}: {err!r}")
+    assert not bare, bare
+    assert not unresolved, unresolved
