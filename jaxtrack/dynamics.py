@@ -23,18 +23,24 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from ._pytree import _concrete, check_range, enforce, pytree_dataclass, static
 from ._xla import as_slice
 from .fixed_point import RESULTS, fixed_point
 from .integrator import zhai_integrate, zhai_stability_limit
+from .modal import ModeCounts
 from .settlement import check_on_track
 from .static import solve_static
 from .vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
 
 __all__ = ["DynamicResult", "RunPlan", "simulate", "plan_run", "DEFAULT_X0", "DEFAULT_DT",
            "DEFAULT_SPEED", "check_time_step"]
@@ -44,38 +50,46 @@ DEFAULT_DT = 1.0e-4  # s, the paper's step
 DEFAULT_SPEED = 300.0 / 3.6  # m/s, the paper's 300 km/h
 FIELD_EVERY = 20  # steps between saved space-time fields (2 ms at the default step)
 CLEARANCE = 20.0  # m the last wheelset runs past the section by default
+# m a run may end past the track's end and still count as on it: kinematics estimated from a
+# record's positions carry round-off (a record synthesised to end at the track end came back
+# 1e-13 m past it with OpenBLAS on one thread), and a micron is nothing to any mode shape
+END_TOLERANCE = 1e-6
 
 
 @pytree_dataclass
 class DynamicResult:
-    """Time histories (SI, z down, forces compression positive)."""
+    """Time histories (SI, z down, forces compression positive).
 
-    t: jnp.ndarray  # (nt,) s
-    wheel_x: jnp.ndarray  # (nt, 4) m
-    wheel_force: jnp.ndarray  # (nt, 4) N
-    carbody_acc: jnp.ndarray  # (nt,) m/s^2 at the car-body centre
-    carbody_pitch_acc: jnp.ndarray  # (nt,) rad/s^2
-    carbody_acc_bogie: jnp.ndarray  # (nt, 2) m/s^2 on the floor over the front, rear bogie
-    bogie_acc: jnp.ndarray  # (nt, 2) m/s^2
-    rail_under_wheel: jnp.ndarray  # (nt, 4) m
-    max_fastener_force: jnp.ndarray  # (nt,) N, over all fasteners at each step
-    max_subgrade_force: jnp.ndarray  # (nt,) N, over all subgrade springs
-    field_t: jnp.ndarray  # (nf,) s
-    x_rail: jnp.ndarray  # (N,) m
-    rail_field: jnp.ndarray  # (nf, N) m, rail displacement at the fasteners
-    fastener_field: jnp.ndarray  # (nf, N) N
-    x_base: jnp.ndarray  # (M,) m
-    subgrade_field: jnp.ndarray  # (nf, M) N
+    Shapes: ``n_wheels`` is 4 per car; ``*cars`` is no axis for a ``Vehicle`` and
+    ``(n_cars,)`` for a ``Train``.
+    """
+
+    t: Float[Array, " nt"]  # s
+    wheel_x: Float[Array, "nt n_wheels"]  # m
+    wheel_force: Float[Array, "nt n_wheels"]  # N
+    carbody_acc: Float[Array, " nt *cars"]  # m/s^2 at the car-body centre
+    carbody_pitch_acc: Float[Array, " nt *cars"]  # rad/s^2
+    carbody_acc_bogie: Float[Array, "nt *cars 2"]  # m/s^2 on the floor over the front, rear bogie
+    bogie_acc: Float[Array, "nt *cars 2"]  # m/s^2
+    rail_under_wheel: Float[Array, "nt n_wheels"]  # m
+    max_fastener_force: Float[Array, " nt"]  # N, over all fasteners at each step
+    max_subgrade_force: Float[Array, " nt"]  # N, over all subgrade springs
+    field_t: Float[Array, " nf"]  # s
+    x_rail: Float[Array, " N"]  # m
+    rail_field: Float[Array, "nf N"]  # m, rail displacement at the fasteners
+    fastener_field: Float[Array, "nf N"]  # N
+    x_base: Float[Array, " M"]  # m
+    subgrade_field: Float[Array, "nf M"]  # N
     static_wheel_load: jnp.ndarray  # N
     result: jnp.ndarray  # RESULTS code of the initial state's contact iteration
-    scenario: object  # the Scenario that was run
+    scenario: Scenario  # the Scenario that was run
     dt: float = static(DEFAULT_DT)  # s, the time step
 
 
 def simulate(
-    scenario,
+    scenario: Scenario,
     *,
-    modes=None,
+    modes: ModeCounts | None = None,
     dt: float = DEFAULT_DT,
     duration: float | None = None,
     field_every: int = FIELD_EVERY,
@@ -210,7 +224,7 @@ class RunPlan:
                 f"{self.acceleration:g} m/s^2, jerk {self.jerk:g} m/s^3); jaxtrack models a "
                 "train moving forward: shorten the run or the braking")
         end = self.end
-        if end is not None and end > self.track_end:
+        if end is not None and end > self.track_end + END_TOLERANCE:
             raise ValueError(
                 f"duration: the leading wheelset would leave the track (x = {end:g} m > "
                 f"{self.track_end:g} m at the last step; runs are padded to whole blocks of "
@@ -296,7 +310,8 @@ def _initial_state(scenario, *, modes):
     return _Model(scenario, modes, DEFAULT_DT).initial_state()
 
 
-def check_time_step(scenario, *, modes, dt, X0=None):
+def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
+                    X0: Float[Array, " n_state"] | None = None) -> tuple[float, float, float]:
     """Refuse a ``dt`` past the integrator's stability limit for the linearised model.
 
     The highest frequency w_max of the model linearised at the initial state
@@ -309,6 +324,10 @@ def check_time_step(scenario, *, modes, dt, X0=None):
         modes: its modal resolution.
         dt: s, the time step to check.
         X0: its initial state (default: the static equilibrium, computed).
+
+    Returns:
+        ``(w_max, zeta, dt_max)``: the highest frequency (rad/s), its damping ratio and
+        the largest stable time step (s).
 
     Raises:
         ValueError: naming ``dt``, the limit and the mode that sets it.

@@ -28,15 +28,26 @@ import dataclasses
 import functools
 import math
 import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jaxtyping import Array, Float
 
 from ._pytree import check_range, pytree_dataclass, static
 from .contact import ExactContact, SmoothContact
-from .dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, _travel, plan_run, simulate
+from .dynamics import (
+    CLEARANCE,
+    DEFAULT_DT,
+    DEFAULT_X0,
+    END_TOLERANCE,
+    _travel,
+    plan_run,
+    simulate,
+)
 from .fixed_point import RESULTS
 from .modal import ModeCounts
 from .record import Record, speed_range
@@ -44,6 +55,13 @@ from .scenario import Scenario
 from .settlement import check_on_track
 from .track import Track
 from .vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from ._types import KeyLike, Profile, RealArrayLike
+    from .contact import ContactLaw
+    from .noise import NoiseModel
+    from .profiles import AbstractProfile
+    from .settlement import AbstractSettlement
 
 __all__ = ["Experiment", "FitResult", "fit", "synthesize", "DEFAULT_RATE", "NOISE_MODELS",
            "levenberg_marquardt"]
@@ -91,10 +109,10 @@ class Experiment:
     vehicle: Vehicle  # the model's vehicle
     modes: ModeCounts  # its modal resolution
     dt: float  # s, its time step
-    contact: object  # its subgrade law (a smooth one: the fit differentiates it)
+    contact: ContactLaw  # its subgrade law (a smooth one: the fit differentiates it)
     sensor_offset: float = 0.0
     band: tuple | None = None
-    irregularity: object = None  # a known rail irregularity (m) the model runs over
+    irregularity: Profile | None = None  # a known rail irregularity (m) the model runs over
     acceleration: float = 0.0  # m/s^2 of the leading wheelset at the first sample
     jerk: float = 0.0  # m/s^3
 
@@ -151,7 +169,7 @@ class Experiment:
         """
         return self.x0, self.position_at(float(self.record.elapsed[-1])) - self._rear_offset
 
-    def position_at(self, t):
+    def position_at(self, t: RealArrayLike) -> jax.Array:
         """m, the leading wheelset at ``t`` s after the first sample."""
         return self.x0 + _travel(self.speed, self.acceleration, self.jerk, t)
 
@@ -168,14 +186,14 @@ class Experiment:
         if stops is not None and stops <= plan.covered:
             raise ValueError(f"the record's motion stops at t = {stops:.4g} s: the model "
                              "needs a train moving forward throughout")
-        if plan.end > plan.track_end:
+        if plan.end > plan.track_end + END_TOLERANCE:
             raise ValueError(
                 f"the record is too long for the track: the leading wheelset would reach "
                 f"x = {plan.end:.4g} m > {plan.track_end:g} m (track end); at "
                 f"{3.6 * self.speed:g} km/h from x0 = {self.x0:g} m the record may last at "
                 f"most {plan.longest - self.dt:.4g} s")
 
-    def check_window(self, window, shortest):
+    def check_window(self, window: tuple[float, float], shortest: float) -> None:
         """Raise unless ``window`` lies in the coverage and is longer than ``shortest`` (m)."""
         lo, hi = self.coverage
         t_need = (shortest + self._rear_offset) / self.speed
@@ -190,7 +208,7 @@ class Experiment:
             raise ValueError(f"the record does not cover the section [{w0:g}, {w1:g}] m: every "
                              f"wheelset crosses only [{lo:.4g}, {hi:.4g}] m during it")
 
-    def check_time_step(self, settlement):
+    def check_time_step(self, settlement: AbstractSettlement) -> None:
         """Refuse ``dt`` past the integrator's stability limit for this record's model with
         ``settlement`` (``dynamics.check_time_step``); the fit's compiled pieces cannot."""
         from .dynamics import check_time_step
@@ -239,7 +257,7 @@ class Experiment:
     def _filter(self, y):
         return y if self.band is None else _bandpass(y, self._rate, self.band)
 
-    def predict(self, settlement):
+    def predict(self, settlement: AbstractSettlement) -> Float[Array, " n"]:
         """Model car-body acceleration (m/s^2) at the record's times, band-passed if asked."""
         return _predict(self._data(), settlement)  # what the compiled fit computes
 
@@ -247,7 +265,7 @@ class Experiment:
     def measured(self):
         return self._filter(jnp.asarray(self.record.acc))
 
-    def residual(self, settlement):
+    def residual(self, settlement: AbstractSettlement) -> Float[Array, " n"]:
         return self.predict(settlement) - self.measured
 
     @property
@@ -374,25 +392,25 @@ class _Static:
 class FitResult:
     """The optimum and how it was reached. ``params``, ``std``, ``cov`` in SI."""
 
-    profile: object  # the AbstractProfile fitted
-    params: np.ndarray
-    std: np.ndarray
-    cov: np.ndarray
+    profile: AbstractProfile  # the profile fitted
+    params: Float[np.ndarray, " n_params"]  # SI (the profile's physical parameters)
+    std: Float[np.ndarray, " n_params"]  # their standard deviations
+    cov: Float[np.ndarray, "n_params n_params"]  # their covariance
     loss: float  # data term + penalty, at the optimum
     data_loss: float  # mean(r^2) / mean(a_meas^2)
     residual_rms: float  # m/s^2
     iterations: int  # optimiser steps (LM, or Adam + L-BFGS; plus the GLS's LM steps)
     converged: bool  # the stopping rule was met (not max_iter)
     reason: str  # which rule stopped it
-    start: np.ndarray  # the chosen start (physical)
-    grid: np.ndarray  # (n, n_params) multi-start points
-    grid_loss: np.ndarray  # (n,)
+    start: Float[np.ndarray, " n_params"]  # the chosen start (physical)
+    grid: Float[np.ndarray, "n_starts n_params"]  # multi-start points
+    grid_loss: Float[np.ndarray, " n_starts"]  # the starts' losses
     history: tuple  # ((iteration, phase, loss, max |grad|), ...) at the point each step left
-    predicted: np.ndarray  # (n_samples,) m/s^2
-    measured: np.ndarray  # (n_samples,) m/s^2, as compared (band-passed with a band)
+    predicted: Float[np.ndarray, " n_samples"] | tuple  # m/s^2 (several passes: one per pass)
+    measured: Float[np.ndarray, " n_samples"] | tuple  # m/s^2, as compared (band-passed)
     seconds: float  # wall time of the fit
-    noise: object = None  # the NoiseModel with its estimated levels (None: white)
-    white: object = None  # the least-squares stage's FitResult (correlated noise only)
+    noise: NoiseModel | tuple | None = None  # with its estimated levels (None: white)
+    white: FitResult | None = None  # the least-squares stage's result (correlated noise only)
     method: str = "lm"  # the least-squares stage's optimiser
 
     @property
@@ -419,11 +437,15 @@ def _stack(arrays):
     return arrays[0] if len(arrays) == 1 else tuple(arrays)
 
 
-def fit(exp, profile, *, noise="correlated", start=None, grid=None, method="lm",
-        screen="coarse", adam_steps=DEFAULT_ADAM_STEPS, adam_lr=0.05,
-        max_iter=DEFAULT_MAX_ITER, gtol=1e-6, ftol=1e-5, patience=3,
-        gls_rounds=DEFAULT_GLS_ROUNDS, lm_steps=DEFAULT_LM_STEPS, max_rejections=None,
-        progress=print) -> FitResult:
+def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
+        noise: str | NoiseModel | Sequence[NoiseModel] | None = "correlated",
+        start: RealArrayLike | None = None, grid: RealArrayLike | None = None,
+        method: str = "lm", screen: str | None = "coarse",
+        adam_steps: int = DEFAULT_ADAM_STEPS, adam_lr: float = 0.05,
+        max_iter: int = DEFAULT_MAX_ITER, gtol: float = 1e-6, ftol: float = 1e-5,
+        patience: int = 3, gls_rounds: int = DEFAULT_GLS_ROUNDS,
+        lm_steps: int = DEFAULT_LM_STEPS, max_rejections: int | None = None,
+        progress: Callable[[str], object] | None = print) -> FitResult:
     """Fit ``profile``'s parameters to ``exp``'s record; see the module docstring.
 
     ``exp``: one ``Experiment``, or a sequence of them: several passes over the
@@ -999,10 +1021,14 @@ def _covariance(Js, residuals, passes, noises, H_pen):
     return cov
 
 
-def synthesize(settlement, *, speed, key=None, x0=DEFAULT_X0, duration=None, rate=DEFAULT_RATE,
-               noise=0.0, irregularity=None, track=None, vehicle=None, modes=None,
-               dt=DEFAULT_DT, contact=None, sensor_offset=0.0, with_position=True,
-               lead_in=0.0, acceleration=0.0) -> Record:
+def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | None = None,
+               x0: float = DEFAULT_X0, duration: float | None = None,
+               rate: float = DEFAULT_RATE, noise: float = 0.0,
+               irregularity: Profile | None = None, track: Track | None = None,
+               vehicle: Vehicle | None = None, modes: ModeCounts | None = None,
+               dt: float = DEFAULT_DT, contact: ContactLaw | None = None,
+               sensor_offset: float = 0.0, with_position: bool = True,
+               lead_in: float = 0.0, acceleration: float = 0.0) -> Record:
     """A synthetic record from the model: what a twin experiment fits.
 
     The model runs with ``contact`` (default exact, the paper's law); the record

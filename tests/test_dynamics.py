@@ -90,6 +90,17 @@ def test_bad_dynamic_input():
         run(TRACK, VEHICLE, SETTLED, speed=81.0, duration=1.481)
     with pytest.raises(ValueError, match=r"speed must lie in \(0, inf\) m/s"):
         run(TRACK, VEHICLE, SETTLED, speed=-1.0)
+    # a run that ends at the track end by construction, its speed off by round-off (as one
+    # estimated from a record's positions): on the track; a millimetre past it is not
+    from jaxtrack.dynamics import END_TOLERANCE, plan_run
+
+    plan = plan_run(TRACK, VEHICLE, x0=40.0, speed=80.0, dt=1e-4, duration=1.0, check=False)
+    exact = (TRACK.x_end - 40.0) / plan.covered
+    plan_run(TRACK, VEHICLE, x0=40.0, speed=exact * (1 + 1e-15), dt=1e-4, duration=1.0)
+    assert END_TOLERANCE < 1e-3
+    with pytest.raises(ValueError, match="would leave the track"):
+        plan_run(TRACK, VEHICLE, x0=40.0, speed=exact + 1e-3 / plan.covered, dt=1e-4,
+                 duration=1.0)
     with pytest.raises(ValueError, match=r"x0 must put every wheelset on the track"):
         run(TRACK, VEHICLE, SETTLED, x0=10.0)
 
