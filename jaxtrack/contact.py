@@ -50,6 +50,7 @@ class SmoothContact:
     """Softplus contact of the given ``width`` (m)."""
 
     width: float = DEFAULT_SMOOTH_WIDTH
+    """m, the softplus width: ``s(g) = width * softplus(g / width)``."""
 
     def __post_init__(self):
         check_positive("SmoothContact.width", self.width, "m")

@@ -64,26 +64,46 @@ class DynamicResult:
     ``(n_cars,)`` for a ``Train``.
     """
 
-    t: Float[Array, " nt"]  # s
-    wheel_x: Float[Array, "nt n_wheels"]  # m
-    wheel_force: Float[Array, "nt n_wheels"]  # N
-    carbody_acc: Float[Array, " nt *cars"]  # m/s^2 at the car-body centre
-    carbody_pitch_acc: Float[Array, " nt *cars"]  # rad/s^2
-    carbody_acc_bogie: Float[Array, "nt *cars 2"]  # m/s^2 on the floor over the front, rear bogie
-    bogie_acc: Float[Array, "nt *cars 2"]  # m/s^2
-    rail_under_wheel: Float[Array, "nt n_wheels"]  # m
-    max_fastener_force: Float[Array, " nt"]  # N, over all fasteners at each step
-    max_subgrade_force: Float[Array, " nt"]  # N, over all subgrade springs
-    field_t: Float[Array, " nf"]  # s
-    x_rail: Float[Array, " N"]  # m
-    rail_field: Float[Array, "nf N"]  # m, rail displacement at the fasteners
-    fastener_field: Float[Array, "nf N"]  # N
-    x_base: Float[Array, " M"]  # m
-    subgrade_field: Float[Array, "nf M"]  # N
-    static_wheel_load: jnp.ndarray  # N
-    result: jnp.ndarray  # RESULTS code of the initial state's contact iteration
-    scenario: Scenario  # the Scenario that was run
-    dt: float = static(DEFAULT_DT)  # s, the time step
+    t: Float[Array, " nt"]
+    """s."""
+    wheel_x: Float[Array, "nt n_wheels"]
+    """m."""
+    wheel_force: Float[Array, "nt n_wheels"]
+    """N."""
+    carbody_acc: Float[Array, " nt *cars"]
+    """m/s^2 at the car-body centre."""
+    carbody_pitch_acc: Float[Array, " nt *cars"]
+    """rad/s^2."""
+    carbody_acc_bogie: Float[Array, "nt *cars 2"]
+    """m/s^2 on the floor over the front, rear bogie."""
+    bogie_acc: Float[Array, "nt *cars 2"]
+    """m/s^2."""
+    rail_under_wheel: Float[Array, "nt n_wheels"]
+    """m."""
+    max_fastener_force: Float[Array, " nt"]
+    """N, over all fasteners at each step."""
+    max_subgrade_force: Float[Array, " nt"]
+    """N, over all subgrade springs."""
+    field_t: Float[Array, " nf"]
+    """s."""
+    x_rail: Float[Array, " N"]
+    """m."""
+    rail_field: Float[Array, "nf N"]
+    """m, rail displacement at the fasteners."""
+    fastener_field: Float[Array, "nf N"]
+    """N."""
+    x_base: Float[Array, " M"]
+    """m."""
+    subgrade_field: Float[Array, "nf M"]
+    """N."""
+    static_wheel_load: jnp.ndarray
+    """N."""
+    result: jnp.ndarray
+    """RESULTS code of the initial state's contact iteration."""
+    scenario: Scenario
+    """The Scenario that was run."""
+    dt: float = static(DEFAULT_DT)
+    """s, the time step."""
 
 
 def simulate(

@@ -103,18 +103,33 @@ class Experiment:
     """
 
     record: Record
-    speed: float  # m/s
-    x0: float  # m, leading wheelset at the first sample
-    track: Track  # the model's track
-    vehicle: Vehicle  # the model's vehicle
-    modes: ModeCounts  # its modal resolution
-    dt: float  # s, its time step
-    contact: ContactLaw  # its subgrade law (a smooth one: the fit differentiates it)
+    """The measured record the model is compared with."""
+    speed: float
+    """m/s."""
+    x0: float
+    """m, leading wheelset at the first sample."""
+    track: Track
+    """The model's track."""
+    vehicle: Vehicle
+    """The model's vehicle."""
+    modes: ModeCounts
+    """Its modal resolution."""
+    dt: float
+    """s, its time step."""
+    contact: ContactLaw
+    """Its subgrade law (a smooth one: the fit differentiates it)."""
     sensor_offset: float = 0.0
+    """m, forward +: where the accelerometer sits on the car body relative to its centre (pitch
+    adds ``offset * pitch acceleration``)."""
     band: tuple | None = None
-    irregularity: Profile | None = None  # a known rail irregularity (m) the model runs over
-    acceleration: float = 0.0  # m/s^2 of the leading wheelset at the first sample
-    jerk: float = 0.0  # m/s^3
+    """(lo, hi) Hz: both series are band-passed to it before they are compared (None: not
+    band-passed); it needs a uniformly sampled record."""
+    irregularity: Profile | None = None
+    """A known rail irregularity (m) the model runs over."""
+    acceleration: float = 0.0
+    """m/s^2 of the leading wheelset at the first sample."""
+    jerk: float = 0.0
+    """m/s^3."""
 
     @classmethod
     def from_record(cls, record, *, speed=None, x0=None, track=None, vehicle=None, modes=None,
@@ -392,26 +407,46 @@ class _Static:
 class FitResult:
     """The optimum and how it was reached. ``params``, ``std``, ``cov`` in SI."""
 
-    profile: AbstractProfile  # the profile fitted
-    params: Float[np.ndarray, " n_params"]  # SI (the profile's physical parameters)
-    std: Float[np.ndarray, " n_params"]  # their standard deviations
-    cov: Float[np.ndarray, "n_params n_params"]  # their covariance
-    loss: float  # data term + penalty, at the optimum
-    data_loss: float  # mean(r^2) / mean(a_meas^2)
-    residual_rms: float  # m/s^2
-    iterations: int  # optimiser steps (LM, or Adam + L-BFGS; plus the GLS's LM steps)
-    converged: bool  # the stopping rule was met (not max_iter)
-    reason: str  # which rule stopped it
-    start: Float[np.ndarray, " n_params"]  # the chosen start (physical)
-    grid: Float[np.ndarray, "n_starts n_params"]  # multi-start points
-    grid_loss: Float[np.ndarray, " n_starts"]  # the starts' losses
-    history: tuple  # ((iteration, phase, loss, max |grad|), ...) at the point each step left
-    predicted: Float[np.ndarray, " n_samples"] | tuple  # m/s^2 (several passes: one per pass)
-    measured: Float[np.ndarray, " n_samples"] | tuple  # m/s^2, as compared (band-passed)
-    seconds: float  # wall time of the fit
-    noise: NoiseModel | tuple | None = None  # with its estimated levels (None: white)
-    white: FitResult | None = None  # the least-squares stage's result (correlated noise only)
-    method: str = "lm"  # the least-squares stage's optimiser
+    profile: AbstractProfile
+    """The profile fitted."""
+    params: Float[np.ndarray, " n_params"]
+    """SI (the profile's physical parameters)."""
+    std: Float[np.ndarray, " n_params"]
+    """Their standard deviations."""
+    cov: Float[np.ndarray, "n_params n_params"]
+    """Their covariance."""
+    loss: float
+    """Data term + penalty, at the optimum."""
+    data_loss: float
+    """mean(r^2) / mean(a_meas^2)."""
+    residual_rms: float
+    """m/s^2."""
+    iterations: int
+    """Optimiser steps (LM, or Adam + L-BFGS; plus the GLS's LM steps)."""
+    converged: bool
+    """The stopping rule was met (not max_iter)."""
+    reason: str
+    """Which rule stopped it."""
+    start: Float[np.ndarray, " n_params"]
+    """The chosen start (physical)."""
+    grid: Float[np.ndarray, "n_starts n_params"]
+    """Multi-start points."""
+    grid_loss: Float[np.ndarray, " n_starts"]
+    """The starts' losses."""
+    history: tuple
+    """((iteration, phase, loss, max |grad|), ...) at the point each step left."""
+    predicted: Float[np.ndarray, " n_samples"] | tuple
+    """m/s^2 (several passes: one per pass)."""
+    measured: Float[np.ndarray, " n_samples"] | tuple
+    """m/s^2, as compared (band-passed)."""
+    seconds: float
+    """Wall time of the fit."""
+    noise: NoiseModel | tuple | None = None
+    """With its estimated levels (None: white)."""
+    white: FitResult | None = None
+    """The least-squares stage's result (correlated noise only)."""
+    method: str = "lm"
+    """The least-squares stage's optimiser."""
 
     @property
     def settlement(self):

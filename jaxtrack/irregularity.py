@@ -30,9 +30,12 @@ def chinese_hsr_psd(f: RealArrayLike) -> np.ndarray:
 class Irregularity:
     """A profile (m, positive downward = a dip in the rail) on a uniform grid."""
 
-    values: Float[Array, " n"]  # m at x0 + k dx
-    x0: float = static(0.0)  # m, the first sample's position
-    dx: float = static(0.025)  # m, the sample spacing
+    values: Float[Array, " n"]
+    """m at x0 + k dx."""
+    x0: float = static(0.0)
+    """m, the first sample's position."""
+    dx: float = static(0.025)
+    """m, the sample spacing."""
 
     def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         grid = self.x0 + self.dx * jnp.arange(jnp.shape(self.values)[-1])
@@ -44,7 +47,8 @@ class IrregularitySum:
     """The sum of several rail profiles (callables x -> z, m): for instance a random
     irregularity and a settlement applied to the rail (``Scenario.perfect_contact``)."""
 
-    parts: tuple[Profile, ...]  # the profiles summed
+    parts: tuple[Profile, ...]
+    """The profiles summed."""
 
     def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return sum(p(x) for p in self.parts)

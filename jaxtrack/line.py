@@ -88,23 +88,39 @@ class LineResult:
     ``save_every`` steps; each field as in ``DynamicResult`` (shapes too: ``*cars`` is no
     axis for a ``Vehicle``, ``(n_cars,)`` for a ``Train``)."""
 
-    t: Float[Array, " nt"]  # s
-    wheel_x: Float[Array, "nt n_wheels"]  # m, line coordinates
-    wheel_force: Float[Array, "nt n_wheels"]  # N
-    carbody_acc: Float[Array, " nt *cars"]  # m/s^2
-    carbody_pitch_acc: Float[Array, " nt *cars"]  # rad/s^2
-    carbody_acc_bogie: Float[Array, "nt *cars 2"]  # m/s^2
-    bogie_acc: Float[Array, "nt *cars 2"]  # m/s^2
-    rail_under_wheel: Float[Array, "nt n_wheels"]  # m
-    max_fastener_force: Float[Array, " nt"]  # N
-    max_subgrade_force: Float[Array, " nt"]  # N
-    segment_start: Float[Array, " n_hops"]  # m, line coordinate of each hop's segment start
-    result: Int[Array, " n_hops"]  # RESULTS code of each hop's static contact iteration (the
-    #                               first hop's also that of the vehicle's initial equilibrium)
-    static_wheel_load: jnp.ndarray  # N
-    scenario: Scenario  # the Scenario that was run (line coordinates)
-    dt: float = static(DEFAULT_DT)  # s, the time step
+    t: Float[Array, " nt"]
+    """s."""
+    wheel_x: Float[Array, "nt n_wheels"]
+    """m, line coordinates."""
+    wheel_force: Float[Array, "nt n_wheels"]
+    """N."""
+    carbody_acc: Float[Array, " nt *cars"]
+    """m/s^2."""
+    carbody_pitch_acc: Float[Array, " nt *cars"]
+    """rad/s^2."""
+    carbody_acc_bogie: Float[Array, "nt *cars 2"]
+    """m/s^2."""
+    bogie_acc: Float[Array, "nt *cars 2"]
+    """m/s^2."""
+    rail_under_wheel: Float[Array, "nt n_wheels"]
+    """m."""
+    max_fastener_force: Float[Array, " nt"]
+    """N."""
+    max_subgrade_force: Float[Array, " nt"]
+    """N."""
+    segment_start: Float[Array, " n_hops"]
+    """m, line coordinate of each hop's segment start."""
+    result: Int[Array, " n_hops"]
+    """RESULTS code of each hop's static contact iteration (the first hop's also that of the
+    vehicle's initial equilibrium)."""
+    static_wheel_load: jnp.ndarray
+    """N."""
+    scenario: Scenario
+    """The Scenario that was run (line coordinates)."""
+    dt: float = static(DEFAULT_DT)
+    """s, the time step."""
     save_every: int = static(1)
+    """Steps of ``dt`` between saved samples."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -39,9 +39,21 @@ DEFAULT_SLAB_ELASTIC_MODES = 6
 
 @pytree_dataclass
 class ModeCounts:
+    """How many modes the modal track keeps per layer (the Ritz bases of paper Eq. 13).
+
+    Counts are static: another count is another compiled program. The field defaults
+    are the paper track's (150 m: ``ModeCounts.for_track(Track())``); a track's own
+    default is ``Track.default_modes()``, from the shortest wavelengths kept
+    (``DEFAULT_RAIL_WAVELENGTH``, ``DEFAULT_BASE_WAVELENGTH``,
+    ``DEFAULT_SLAB_ELASTIC_MODES``).
+    """
+
     rail: int = static(240)
-    slab: int = static(2 + DEFAULT_SLAB_ELASTIC_MODES)  # including the 2 rigid-body modes
+    """Sine modes of the rail (a simply supported beam over the track)."""
+    slab: int = static(2 + DEFAULT_SLAB_ELASTIC_MODES)
+    """Free-free modes of each slab, including the 2 rigid-body modes."""
     base: int = static(120)
+    """Sine modes of the concrete base (a simply supported beam over the track)."""
 
     def __post_init__(self):
         check_range("ModeCounts.rail", self.rail, 1)

@@ -169,11 +169,17 @@ class NoiseModel:
     with its square root); ``sensor_std`` (m/s^2) is white noise.
     """
 
-    eigvals: Float[np.ndarray, " n"]  # m^2/s^4, R's eigenvalues
-    eigvecs: Float[np.ndarray, "n n"]  # R's eigenvectors, one per column
+    eigvals: Float[np.ndarray, " n"]
+    """m^2/s^4, R's eigenvalues."""
+    eigvecs: Float[np.ndarray, "n n"]
+    """R's eigenvectors, one per column."""
     irregularity_scale: float = 1.0
+    """Multiplies the PSD (1 = the Chinese average; the irregularity's RMS scales with its square
+    root)."""
     sensor_std: float = 0.0
-    info: dict = dataclasses.field(default_factory=dict)  # how R was made (fit.json)
+    """m/s^2, the standard deviation of the white sensor noise."""
+    info: dict = dataclasses.field(default_factory=dict)
+    """How R was made (fit.json)."""
 
     @classmethod
     def from_spectrum(cls, times: RealArrayLike, f: Float[np.ndarray, " n_f"], df: float,

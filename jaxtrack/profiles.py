@@ -123,10 +123,14 @@ class AbstractProfile(abc.ABC):
 class CosineProfile(AbstractProfile):
     """A sum of ``count`` cosine settlements (Eq. 19), each inside ``window``."""
 
-    window: tuple  # (lo, hi) m: every cosine's section lies inside
-    count: int = 1  # cosines summed
-    wavelength_range: tuple = DEFAULT_WAVELENGTH_RANGE  # (shortest, longest) m allowed
-    amplitude_scale: float = AMPLITUDE_SCALE  # m, an amplitude's unit in the optimiser
+    window: tuple
+    """(lo, hi) m: every cosine's section lies inside."""
+    count: int = 1
+    """Cosines summed."""
+    wavelength_range: tuple = DEFAULT_WAVELENGTH_RANGE
+    """(shortest, longest) m allowed."""
+    amplitude_scale: float = AMPLITUDE_SCALE
+    """m, an amplitude's unit in the optimiser."""
 
     def __post_init__(self):
         lo, hi = _check_window(self.window)
@@ -246,10 +250,15 @@ class FreeProfile(AbstractProfile):
     """
 
     window: tuple
+    """(lo, hi) m: the stretch the nodes span; the settlement is zero at its ends."""
     spacing: float = DEFAULT_NODE_SPACING
+    """m, between the nodes (as near as divides the window)."""
     smoothness: float = DEFAULT_SMOOTHNESS
-    value_scale: float = 0.001  # m, a nodal value's unit in the optimiser
+    """m, the curvature penalty's weight: ``smoothness * int Z''^2 dx``."""
+    value_scale: float = 0.001
+    """m, a nodal value's unit in the optimiser."""
     nonnegative: bool = False
+    """Bound the nodal values to >= 0 (softplus: no heave)."""
 
     def __post_init__(self):
         lo, hi = _check_window(self.window)

@@ -42,10 +42,14 @@ MAX_POSITION_DEVIATION = 0.5
 class Record:
     """A checked record: times (s), accelerations (m/s^2), optional positions (m)."""
 
-    time: Float[np.ndarray, " n"]  # s, strictly increasing
-    acc: Float[np.ndarray, " n"]  # m/s^2, car-body vertical acceleration, z down (the dynamic part)
-    position: Float[np.ndarray, " n"] | None = None  # m, the leading wheelset along the line
-    source: str = "record"  # for error messages: the file name
+    time: Float[np.ndarray, " n"]
+    """s, strictly increasing."""
+    acc: Float[np.ndarray, " n"]
+    """m/s^2, car-body vertical acceleration, z down (the dynamic part)."""
+    position: Float[np.ndarray, " n"] | None = None
+    """m, the leading wheelset along the line."""
+    source: str = "record"
+    """For error messages: the file name."""
 
     def __post_init__(self):
         _check_series(self.time, self.acc, self.position, self.source)

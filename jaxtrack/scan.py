@@ -167,16 +167,26 @@ class DetectionFit:
 class ScanResult:
     """What a scan found. Positions are the record's (m), SI inside."""
 
-    detections: list  # one dict per detection (see ``rows``)
-    position: Float[np.ndarray, " n_windows"]  # m, the centre each window's statistic is of
-    statistic: Float[np.ndarray, " n_windows"]  # largest LR over the wavelengths
-    wavelength: Float[np.ndarray, " n_windows"]  # m, the wavelength that gave it
-    threshold: float  # the likelihood-ratio statistic a detection exceeds
-    false_alarm_rate: float  # per km, asked for
-    fits: list[DetectionFit | None]  # per detection (None where it was not fitted)
-    noise_levels: dict  # irregularity scale and sensor std of both rounds
-    gaps: list  # (t0, t1) s where samples were missing (skipped)
-    info: dict  # settings, kinematics, timings
+    detections: list
+    """One dict per detection (see ``rows``)."""
+    position: Float[np.ndarray, " n_windows"]
+    """m, the centre each window's statistic is of."""
+    statistic: Float[np.ndarray, " n_windows"]
+    """Largest LR over the wavelengths."""
+    wavelength: Float[np.ndarray, " n_windows"]
+    """m, the wavelength that gave it."""
+    threshold: float
+    """The likelihood-ratio statistic a detection exceeds."""
+    false_alarm_rate: float
+    """Per km, asked for."""
+    fits: list[DetectionFit | None]
+    """Per detection (None where it was not fitted)."""
+    noise_levels: dict
+    """Irregularity scale and sensor std of both rounds."""
+    gaps: list
+    """(t0, t1) s where samples were missing (skipped)."""
+    info: dict
+    """Settings, kinematics, timings."""
 
     def rows(self) -> list:
         return [dict(d) for d in self.detections]

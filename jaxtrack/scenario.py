@@ -51,16 +51,27 @@ class Scenario:
     wheel radius).
     """
 
-    track: AbstractTrack = Track()  # the track (any AbstractTrack)
+    track: AbstractTrack = Track()
+    """The track (any AbstractTrack)."""
     vehicle: AbstractVehicle = Vehicle()
+    """The vehicle (a ``Vehicle``, a ``Train`` or any AbstractVehicle)."""
     settlement: AbstractSettlement = UniformSettlement(0.0)
+    """The subgrade settlement profile Z_0(x) (m, z down); level by default."""
     speed: RealScalarLike = DEFAULT_SPEED
+    """m/s of the leading wheelset at t = 0 (default: 300 km/h)."""
     contact: ContactLaw = ExactContact()
+    """The track-subgrade contact law (default: ``ExactContact``, the paper's)."""
     irregularity: Profile | None = None
+    """A rail profile x -> z (m, z down) the wheels run over, or None (a smooth rail)."""
     hertz: Hertz | None = None
+    """The wheel-rail law; None: Zhai's worn tread for the vehicle's wheel radius
+    (``Hertz.worn``)."""
     x0: RealScalarLike = DEFAULT_X0
+    """m, the leading wheelset at t = 0."""
     acceleration: RealScalarLike = 0.0
+    """m/s^2 of the leading wheelset at t = 0 (negative: braking)."""
     jerk: RealScalarLike = 0.0
+    """m/s^3, the rate of change of the acceleration (constant over the run)."""
 
     def __post_init__(self):
         if self.settlement is None:  # None means level subgrade, as everywhere else

@@ -56,9 +56,12 @@ class CosineSettlement(AbstractSettlement):
     differentiable in all three parameters.
     """
 
-    amplitude: float = 0.010  # m
-    wavelength: float = 10.0  # m
-    centre: float = 70.0  # m
+    amplitude: float = 0.010
+    """m."""
+    wavelength: float = 10.0
+    """m."""
+    centre: float = 70.0
+    """m."""
 
     def __post_init__(self):
         check_range("CosineSettlement.amplitude", self.amplitude, 0.0, unit="m")
@@ -85,7 +88,8 @@ class CosineSettlement(AbstractSettlement):
 class SettlementSum(AbstractSettlement):
     """The sum of several profiles."""
 
-    parts: tuple[AbstractSettlement, ...]  # the settlement profiles summed
+    parts: tuple[AbstractSettlement, ...]
+    """The settlement profiles summed."""
 
     def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
         return sum(p(x) for p in self.parts)
@@ -116,8 +120,11 @@ class FreeFormSettlement(AbstractSettlement):
     """
 
     values: jnp.ndarray
+    """m, the settlement at ``len(values)`` equally spaced interior nodes of the window."""
     start: float = static(60.0)
+    """m, the window's start (the profile is zero at and before it)."""
     stop: float = static(80.0)
+    """m, the window's end (the profile is zero at and beyond it)."""
 
     def __post_init__(self):
         check_finite("FreeFormSettlement.values", self.values, "m")
@@ -156,7 +163,8 @@ class FreeFormSettlement(AbstractSettlement):
 class UniformSettlement(AbstractSettlement):
     """The same settlement everywhere, track ends included (a rigid lowering)."""
 
-    depth: float = 0.0  # m, z down
+    depth: float = 0.0
+    """m, z down."""
 
     def __post_init__(self):
         check_finite("UniformSettlement.depth", self.depth, "m")

@@ -47,28 +47,50 @@ __all__ = ["StaticResult", "solve_static", "rail_deflection_at", "base_deflectio
 class StaticResult:
     """The settled track. SI units; z positive downward; forces compression positive."""
 
-    x_rail: Float[Array, " N"]  # m, fastener positions
-    z_rail: Float[Array, " N"]  # m
-    x_slab: Float[Array, "n_slabs N2"]  # m
-    z_slab: Float[Array, "n_slabs N2"]  # m
-    x_base: Float[Array, " M"]  # m
-    z_base: Float[Array, " M"]  # m
-    settlement: Float[Array, " M"]  # Z_0 at the subgrade nodes, m
-    gap: Float[Array, " M"]  # void between base and settled subgrade, max(Z_0 - Z_b, 0), m
-    contact: Float[Array, " M"]  # engagement H in [0, 1] (exactly 0/1 for ExactContact)
-    fastener_force: Float[Array, " N"]  # N
-    mortar_force: Float[Array, "n_slabs N2"]  # N
-    subgrade_force: Float[Array, " M"]  # N
-    end_reactions: Float[Array, " 4"]  # N: rail left, rail right, base left, base right
-    rail_loads_x: Float[Array, " P"]  # m, external point loads on the rail
-    rail_loads: Float[Array, " P"]  # N, downward
-    iterations: jnp.ndarray  # contact iterations (linear solves) until convergence
-    converged: jnp.ndarray  # bool
-    cycling: jnp.ndarray  # bool: the contact set alternated between two states
-    result: jnp.ndarray  # a fixed_point.RESULTS code (invalid_input only with throw=False)
-    track: AbstractTrack  # what was solved: the read-outs and plots take the result alone
-    settlement_profile: AbstractSettlement  # the settlement profile (``settlement`` is its nodal values)
-    max_iter: int = static(100)  # the contact iterations allowed
+    x_rail: Float[Array, " N"]
+    """m, fastener positions."""
+    z_rail: Float[Array, " N"]
+    """m."""
+    x_slab: Float[Array, "n_slabs N2"]
+    """m."""
+    z_slab: Float[Array, "n_slabs N2"]
+    """m."""
+    x_base: Float[Array, " M"]
+    """m."""
+    z_base: Float[Array, " M"]
+    """m."""
+    settlement: Float[Array, " M"]
+    """Z_0 at the subgrade nodes, m."""
+    gap: Float[Array, " M"]
+    """Void between base and settled subgrade, max(Z_0 - Z_b, 0), m."""
+    contact: Float[Array, " M"]
+    """Engagement H in [0, 1] (exactly 0/1 for ExactContact)."""
+    fastener_force: Float[Array, " N"]
+    """N."""
+    mortar_force: Float[Array, "n_slabs N2"]
+    """N."""
+    subgrade_force: Float[Array, " M"]
+    """N."""
+    end_reactions: Float[Array, " 4"]
+    """N: rail left, rail right, base left, base right."""
+    rail_loads_x: Float[Array, " P"]
+    """m, external point loads on the rail."""
+    rail_loads: Float[Array, " P"]
+    """N, downward."""
+    iterations: jnp.ndarray
+    """Contact iterations (linear solves) until convergence."""
+    converged: jnp.ndarray
+    """bool: the contact iteration converged (``result`` is ``RESULTS.successful``)."""
+    cycling: jnp.ndarray
+    """bool: the contact set alternated between two states."""
+    result: jnp.ndarray
+    """A fixed_point.RESULTS code (invalid_input only with throw=False)."""
+    track: AbstractTrack
+    """What was solved: the read-outs and plots take the result alone."""
+    settlement_profile: AbstractSettlement
+    """The settlement profile (``settlement`` is its nodal values)."""
+    max_iter: int = static(100)
+    """The contact iterations allowed."""
 
 
 def solve_static(

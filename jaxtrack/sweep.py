@@ -69,12 +69,18 @@ DEFAULT_MEMORY_BUDGET = 2.0e9  # bytes a batch of runs may hold at once
 class SweepResult:
     """Metrics (SI) on the grid: each array has shape (n_speed, n_wavelength, n_amplitude)."""
 
-    amplitudes: Float[np.ndarray, " n_amplitude"]  # m
-    wavelengths: Float[np.ndarray, " n_wavelength"]  # m
-    speeds: Float[np.ndarray, " n_speed"]  # m/s
-    metrics: dict[str, Float[np.ndarray, "n_speed n_wavelength n_amplitude"]]  # SI (see metrics)
-    duration: float  # s, common to every case
-    seconds: float  # wall time of the sweep
+    amplitudes: Float[np.ndarray, " n_amplitude"]
+    """m."""
+    wavelengths: Float[np.ndarray, " n_wavelength"]
+    """m."""
+    speeds: Float[np.ndarray, " n_speed"]
+    """m/s."""
+    metrics: dict[str, Float[np.ndarray, "n_speed n_wavelength n_amplitude"]]
+    """SI (see metrics)."""
+    duration: float
+    """s, common to every case."""
+    seconds: float
+    """Wall time of the sweep."""
 
     def rows(self) -> list[dict[str, float]]:
         """One dict per case, in the order speed, wavelength, amplitude."""

@@ -142,38 +142,65 @@ class Track(AbstractTrack):
     """
 
     # rail (Table 2)
-    rail_E: float = 2.059e11  # Pa
-    rail_I: float = 3.217e-5  # m^4
-    rail_mass: float = 60.64  # kg/m
-    fastener_stiffness: float = 3.0e7  # N/m per fastener (k1)
-    fastener_damping: float = 2.5e4  # N s/m per fastener (c1)
+    rail_E: float = 2.059e11
+    """Pa, the rail's Young's modulus (Table 2)."""
+    rail_I: float = 3.217e-5
+    """m^4, the rail's second moment of area (Table 2; CHN60)."""
+    rail_mass: float = 60.64
+    """kg/m, the rail's mass per metre (Table 2)."""
+    fastener_stiffness: float = 3.0e7
+    """N/m per fastener, k1 (Table 2)."""
+    fastener_damping: float = 2.5e4
+    """N s/m per fastener, c1 (Table 2)."""
     # slabs
-    slab_E: float = 3.6e10  # Pa
-    slab_density: float = 2500.0  # kg/m^3
-    slab_half_width: float = 1.2  # m, assumed
-    slab_thickness: float = 0.19  # m, assumed
+    slab_E: float = 3.6e10
+    """Pa, the slab concrete's Young's modulus (Table 2)."""
+    slab_density: float = 2500.0
+    """kg/m^3, the slab concrete's density (Table 2)."""
+    slab_half_width: float = 1.2
+    """m, half the slab's width (one rail's share); assumed: CRTS I slab P4962 is 2.4 m wide."""
+    slab_thickness: float = 0.19
+    """m; assumed: CRTS I slab P4962 is 4962 x 2400 x 190 mm."""
     # CA mortar
-    mortar_E: float = 3.0e8  # Pa
-    mortar_thickness: float = 0.05  # m, assumed
-    mortar_damping: float = 8.3e4  # N s/m per mortar spring (c2), assumed
+    mortar_E: float = 3.0e8
+    """Pa, the CA mortar's Young's modulus (Table 2)."""
+    mortar_thickness: float = 0.05
+    """m; assumed: the CRTS I CA mortar layer's nominal 50 mm (k2 = E width spacing / thickness)."""
+    mortar_damping: float = 8.3e4
+    """N s/m per mortar spring, c2; assumed (Table 2 gives none): a typical CA mortar value."""
     # concrete base
-    base_E: float = 3.25e10  # Pa
-    base_density: float = 2500.0  # kg/m^3
-    base_half_width: float = 1.5  # m, assumed
-    base_thickness: float = 0.30  # m, assumed
+    base_E: float = 3.25e10
+    """Pa, the concrete base's Young's modulus (Table 2)."""
+    base_density: float = 2500.0
+    """kg/m^3, the concrete base's density (Table 2)."""
+    base_half_width: float = 1.5
+    """m, half the base's width (one rail's share); assumed: a 3.0 m CRTS I base."""
+    base_thickness: float = 0.30
+    """m; assumed: a 300 mm CRTS I concrete base on subgrade."""
     # subgrade
-    subgrade_modulus: float = 1.9e8  # Pa/m (Table 2)
-    subgrade_damping: float = 1.0e5  # N s/m per subgrade spring (c3, Table 2)
-    g: float = 9.81  # m/s^2
+    subgrade_modulus: float = 1.9e8
+    """Pa/m, the Winkler subgrade's vertical stiffness per unit area (Table 2)."""
+    subgrade_damping: float = 1.0e5
+    """N s/m per subgrade spring (c3, Table 2)."""
+    g: float = 9.81
+    """m/s^2, gravity (the static stage's self-weight)."""
     # layout (static)
-    n_slabs: int = static(30)  # slabs along the track (Fig. 8: 30)
-    x_start: float = static(2.5)  # m, left end of track
-    slab_period: float = static(5.0)  # m
-    slab_length: float = static(4.95)  # m
-    fasteners_per_slab: int = static(8)  # fastener nodes on each slab
-    fastener_spacing: float = static(0.625)  # m
-    mortar_per_slab: int = static(15)  # CA mortar springs under each slab
-    grid_spacing: float = static(0.3125)  # m, mortar and subgrade springs
+    n_slabs: int = static(30)
+    """Slabs along the track (Fig. 8: 30)."""
+    x_start: float = static(2.5)
+    """m, left end of track."""
+    slab_period: float = static(5.0)
+    """m, slab length plus the joint between slabs."""
+    slab_length: float = static(4.95)
+    """m, one slab (Table 2)."""
+    fasteners_per_slab: int = static(8)
+    """Fastener nodes on each slab."""
+    fastener_spacing: float = static(0.625)
+    """m, between fasteners on a slab (Table 2)."""
+    mortar_per_slab: int = static(15)
+    """CA mortar springs under each slab."""
+    grid_spacing: float = static(0.3125)
+    """m, mortar and subgrade springs."""
 
     def __post_init__(self):
         for name in (

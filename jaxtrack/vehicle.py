@@ -120,20 +120,34 @@ class Vehicle(AbstractVehicle):
     body: that far from each bogie centre towards the body centre.
     """
 
-    car_mass: float = 0.5 * 3.96e4  # kg
-    car_pitch_inertia: float = 0.5 * 1.9404e6  # kg m^2
-    bogie_mass: float = 0.5 * 3.2e3  # kg
-    bogie_pitch_inertia: float = 0.5 * 1.752e3  # kg m^2
-    wheelset_mass: float = 0.5 * 2.0e3  # kg
-    primary_stiffness: float = 1.176e6  # N/m per wheel
-    primary_damping: float = TABLE1_SECONDARY_DAMPING  # N s/m per wheel (Table 1 prints it as Csz)
-    secondary_stiffness: float = 6.0e5  # N/m per bogie side
-    secondary_damping: float = TABLE1_PRIMARY_DAMPING  # N s/m per bogie side (printed as Cpz)
-    bogie_distance: float = 17.5  # m between bogie centres
-    wheelbase: float = 2.5  # m
-    wheel_radius: float = 0.43  # m
-    g: float = 9.81  # m/s^2
-    floor_inboard: float = FLOOR_INBOARD  # m, measuring points inboard of each bogie centre
+    car_mass: float = 0.5 * 3.96e4
+    """kg."""
+    car_pitch_inertia: float = 0.5 * 1.9404e6
+    """kg m^2."""
+    bogie_mass: float = 0.5 * 3.2e3
+    """kg."""
+    bogie_pitch_inertia: float = 0.5 * 1.752e3
+    """kg m^2."""
+    wheelset_mass: float = 0.5 * 2.0e3
+    """kg."""
+    primary_stiffness: float = 1.176e6
+    """N/m per wheel."""
+    primary_damping: float = TABLE1_SECONDARY_DAMPING
+    """N s/m per wheel (Table 1 prints it as Csz)."""
+    secondary_stiffness: float = 6.0e5
+    """N/m per bogie side."""
+    secondary_damping: float = TABLE1_PRIMARY_DAMPING
+    """N s/m per bogie side (printed as Cpz)."""
+    bogie_distance: float = 17.5
+    """m between bogie centres."""
+    wheelbase: float = 2.5
+    """m."""
+    wheel_radius: float = 0.43
+    """m."""
+    g: float = 9.81
+    """m/s^2."""
+    floor_inboard: float = FLOOR_INBOARD
+    """m, measuring points inboard of each bogie centre."""
 
     @classmethod
     def crh3(cls, **changes: Any) -> Vehicle:
@@ -210,7 +224,9 @@ class Train(AbstractVehicle):
     """
 
     cars: tuple = (Vehicle(),)
-    car_spacing: float = CRH3_CAR_LENGTH  # m
+    """The cars, each a ``Vehicle``, the leading car first."""
+    car_spacing: float = CRH3_CAR_LENGTH
+    """m."""
 
     def __post_init__(self):
         if len(self.cars) < 1 or not all(isinstance(c, Vehicle) for c in self.cars):

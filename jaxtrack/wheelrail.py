@@ -20,6 +20,7 @@ class Hertz:
     """
 
     G: float
+    """m/N^(2/3), the contact constant: compression delta = G p^(2/3) under wheel load p (N)."""
 
     def __post_init__(self):
         check_positive("Hertz.G", self.G, "m/N^(2/3)")

@@ -77,8 +77,8 @@ def test_the_reference_has_every_public_name():
 
 
 def test_every_public_argument_is_documented():
-    """Each parameter of a public function is named in its docstring; each field of a
-    public dataclass in its docstring or in a comment on its line."""
+    """Each parameter of a public function is named in its docstring (the fields of the
+    public dataclasses: ``test_every_public_field_renders_its_description``)."""
     import enum
     import inspect
     import re
@@ -86,19 +86,44 @@ def test_every_public_argument_is_documented():
     undocumented = []
     for name in jt.__all__:
         obj = getattr(jt, name)
-        if not callable(obj) or isinstance(obj, enum.EnumMeta):
-            continue
+        if not callable(obj) or isinstance(obj, enum.EnumMeta) or inspect.isclass(obj):
+            continue  # classes: dataclass fields below; abstract interfaces' methods say theirs
         doc = inspect.getdoc(obj) or ""
-        if inspect.isclass(obj) and dataclasses.is_dataclass(obj):
-            params, src = [f.name for f in dataclasses.fields(obj)], inspect.getsource(obj)
-        elif inspect.isclass(obj):
-            continue  # abstract interfaces: their methods say what they take
-        else:
-            params, src = list(inspect.signature(obj).parameters), ""
-        for p in params:
-            if re.search(rf"\b{p}\b", doc) or (src and re.search(rf"^\s+{p}\s*:.*#", src, re.M)):
+        for p in inspect.signature(obj).parameters:
+            if not re.search(rf"\b{p}\b", doc):
+                undocumented.append(f"{name}({p})")
+    assert not undocumented, undocumented
+
+
+def test_every_public_field_renders_its_description():
+    """Each field of a public dataclass has what the API reference renders: an attribute
+    docstring (the string on the line after the field) or its name in the class docstring,
+    both as griffe (mkdocstrings' reader) sees them. A comment on the field's line is not
+    enough: griffe does not read comments."""
+    import inspect
+    import re
+
+    import griffe
+
+    package = griffe.load("jaxtrack", search_paths=[str(ROOT)])
+    undocumented, checked = [], 0
+    for name in jt.__all__:
+        obj = getattr(jt, name)
+        if not (inspect.isclass(obj) and dataclasses.is_dataclass(obj)):
+            continue
+        # the class where it is defined, not the package's re-export
+        module = obj.__module__.removeprefix("jaxtrack").lstrip(".")
+        cls = package[f"{module}.{obj.__qualname__}" if module else obj.__qualname__]
+        class_doc = cls.docstring.value if cls.docstring else ""
+        for field in dataclasses.fields(obj):
+            checked += 1
+            member = cls.members.get(field.name)
+            if member is not None and member.docstring and member.docstring.value.strip():
                 continue
-            undocumented.append(f"{name}({p})")
+            if re.search(rf"\b{field.name}\b", class_doc):
+                continue
+            undocumented.append(f"{name}.{field.name}")
+    assert checked, "no public dataclass found"
     assert not undocumented, undocumented
 
 
