@@ -65,39 +65,39 @@ class DynamicResult:
     """
 
     t: Float[Array, " nt"]
-    """s."""
+    """s, the time of each step from the start."""
     wheel_x: Float[Array, "nt n_wheels"]
-    """m."""
+    """m, each wheelset's position along the track."""
     wheel_force: Float[Array, "nt n_wheels"]
-    """N."""
+    """N, the wheel-rail contact force of each wheel (leading wheel first)."""
     carbody_acc: Float[Array, " nt *cars"]
     """m/s^2 at the car-body centre."""
     carbody_pitch_acc: Float[Array, " nt *cars"]
-    """rad/s^2."""
+    """rad/s^2, the car body's pitch acceleration."""
     carbody_acc_bogie: Float[Array, "nt *cars 2"]
     """m/s^2 on the floor over the front, rear bogie."""
     bogie_acc: Float[Array, "nt *cars 2"]
-    """m/s^2."""
+    """m/s^2, the front and rear bogies' vertical accelerations."""
     rail_under_wheel: Float[Array, "nt n_wheels"]
-    """m."""
+    """m, the rail's deflection under each wheel."""
     max_fastener_force: Float[Array, " nt"]
     """N, over all fasteners at each step."""
     max_subgrade_force: Float[Array, " nt"]
     """N, over all subgrade springs."""
     field_t: Float[Array, " nf"]
-    """s."""
+    """s, the times at which the fields below are saved (every field_every steps)."""
     x_rail: Float[Array, " N"]
-    """m."""
+    """m, the fastener positions (the rail field's points)."""
     rail_field: Float[Array, "nf N"]
     """m, rail displacement at the fasteners."""
     fastener_field: Float[Array, "nf N"]
-    """N."""
+    """N, each fastener's force at the saved times (compression +)."""
     x_base: Float[Array, " M"]
-    """m."""
+    """m, the subgrade springs' positions."""
     subgrade_field: Float[Array, "nf M"]
-    """N."""
+    """N, each subgrade spring's force at the saved times (0 where contact is lost)."""
     static_wheel_load: jnp.ndarray
-    """N."""
+    """N, the static wheel load (per wheel for a Train)."""
     result: jnp.ndarray
     """RESULTS code of the initial state's contact iteration."""
     scenario: Scenario

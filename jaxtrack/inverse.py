@@ -105,7 +105,7 @@ class Experiment:
     record: Record
     """The measured record the model is compared with."""
     speed: float
-    """m/s."""
+    """m/s, the leading wheelset's speed at the first sample."""
     x0: float
     """m, leading wheelset at the first sample."""
     track: Track
@@ -129,7 +129,7 @@ class Experiment:
     acceleration: float = 0.0
     """m/s^2 of the leading wheelset at the first sample."""
     jerk: float = 0.0
-    """m/s^3."""
+    """m/s^3, the rate of change of its acceleration."""
 
     @classmethod
     def from_record(cls, record, *, speed=None, x0=None, track=None, vehicle=None, modes=None,
@@ -420,7 +420,7 @@ class FitResult:
     data_loss: float
     """mean(r^2) / mean(a_meas^2)."""
     residual_rms: float
-    """m/s^2."""
+    """m/s^2, the RMS of the residual at the optimum."""
     iterations: int
     """Optimiser steps (LM, or Adam + L-BFGS; plus the GLS's LM steps)."""
     converged: bool

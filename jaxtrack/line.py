@@ -89,32 +89,32 @@ class LineResult:
     axis for a ``Vehicle``, ``(n_cars,)`` for a ``Train``)."""
 
     t: Float[Array, " nt"]
-    """s."""
+    """s, the time of each step from the start."""
     wheel_x: Float[Array, "nt n_wheels"]
     """m, line coordinates."""
     wheel_force: Float[Array, "nt n_wheels"]
-    """N."""
+    """N, the wheel-rail contact force of each wheel (leading wheel first)."""
     carbody_acc: Float[Array, " nt *cars"]
-    """m/s^2."""
+    """m/s^2 at the car-body centre."""
     carbody_pitch_acc: Float[Array, " nt *cars"]
-    """rad/s^2."""
+    """rad/s^2, the car body's pitch acceleration."""
     carbody_acc_bogie: Float[Array, "nt *cars 2"]
-    """m/s^2."""
+    """m/s^2 on the car-body floor over the front and rear bogies."""
     bogie_acc: Float[Array, "nt *cars 2"]
-    """m/s^2."""
+    """m/s^2, the front and rear bogies' vertical accelerations."""
     rail_under_wheel: Float[Array, "nt n_wheels"]
-    """m."""
+    """m, the rail's deflection under each wheel."""
     max_fastener_force: Float[Array, " nt"]
-    """N."""
+    """N, the largest fastener force at each saved step."""
     max_subgrade_force: Float[Array, " nt"]
-    """N."""
+    """N, the largest subgrade spring force at each saved step."""
     segment_start: Float[Array, " n_hops"]
     """m, line coordinate of each hop's segment start."""
     result: Int[Array, " n_hops"]
     """RESULTS code of each hop's static contact iteration (the first hop's also that of the
     vehicle's initial equilibrium)."""
     static_wheel_load: jnp.ndarray
-    """N."""
+    """N, the static wheel load (per wheel for a Train)."""
     scenario: Scenario
     """The Scenario that was run (line coordinates)."""
     dt: float = static(DEFAULT_DT)

@@ -57,11 +57,11 @@ class CosineSettlement(AbstractSettlement):
     """
 
     amplitude: float = 0.010
-    """m."""
+    """m, the deepest settlement, at the centre."""
     wavelength: float = 10.0
-    """m."""
+    """m, the settlement section's length (the cosine's wavelength)."""
     centre: float = 70.0
-    """m."""
+    """m, the section's centre along the track."""
 
     def __post_init__(self):
         check_range("CosineSettlement.amplitude", self.amplitude, 0.0, unit="m")

@@ -50,15 +50,15 @@ class StaticResult:
     x_rail: Float[Array, " N"]
     """m, fastener positions."""
     z_rail: Float[Array, " N"]
-    """m."""
+    """m, the rail's deflection at the fasteners."""
     x_slab: Float[Array, "n_slabs N2"]
-    """m."""
+    """m, each slab's node positions."""
     z_slab: Float[Array, "n_slabs N2"]
-    """m."""
+    """m, each slab's deflection at its nodes."""
     x_base: Float[Array, " M"]
-    """m."""
+    """m, the concrete base's nodes (the subgrade springs' positions)."""
     z_base: Float[Array, " M"]
-    """m."""
+    """m, the base's deflection at its nodes."""
     settlement: Float[Array, " M"]
     """Z_0 at the subgrade nodes, m."""
     gap: Float[Array, " M"]
@@ -66,11 +66,11 @@ class StaticResult:
     contact: Float[Array, " M"]
     """Engagement H in [0, 1] (exactly 0/1 for ExactContact)."""
     fastener_force: Float[Array, " N"]
-    """N."""
+    """N, each fastener's force (compression +; negative: rail pulled up)."""
     mortar_force: Float[Array, "n_slabs N2"]
-    """N."""
+    """N, each CA mortar spring's force under each slab."""
     subgrade_force: Float[Array, " M"]
-    """N."""
+    """N, each subgrade spring's force (0 where the base has lost contact)."""
     end_reactions: Float[Array, " 4"]
     """N: rail left, rail right, base left, base right."""
     rail_loads_x: Float[Array, " P"]

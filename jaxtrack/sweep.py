@@ -70,11 +70,11 @@ class SweepResult:
     """Metrics (SI) on the grid: each array has shape (n_speed, n_wavelength, n_amplitude)."""
 
     amplitudes: Float[np.ndarray, " n_amplitude"]
-    """m."""
+    """m, the settlement amplitudes of the grid."""
     wavelengths: Float[np.ndarray, " n_wavelength"]
-    """m."""
+    """m, the settlement wavelengths of the grid."""
     speeds: Float[np.ndarray, " n_speed"]
-    """m/s."""
+    """m/s, the speeds of the grid."""
     metrics: dict[str, Float[np.ndarray, "n_speed n_wavelength n_amplitude"]]
     """SI (see metrics)."""
     duration: float
