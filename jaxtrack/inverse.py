@@ -480,6 +480,7 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
         max_iter: int = DEFAULT_MAX_ITER, gtol: float = 1e-6, ftol: float = 1e-5,
         patience: int = 3, gls_rounds: int = DEFAULT_GLS_ROUNDS,
         lm_steps: int = DEFAULT_LM_STEPS, max_rejections: int | None = None,
+        gls_starts: Callable[[np.ndarray], RealArrayLike] | None = None,
         progress: Callable[[str], object] | None = print) -> FitResult:
     """Fit ``profile``'s parameters to ``exp``'s record; see the module docstring.
 
@@ -510,8 +511,15 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
     under 0.1 for records of up to 10 000 samples, far inside the noise.
     Correlated noise then runs ``gls_rounds`` rounds of (estimate each pass's
     noise levels, at most ``lm_steps`` Levenberg-Marquardt steps on all passes'
-    whitened residuals, stopped as above); ``converged`` also needs the last
-    round to have converged. With several passes, ``predicted`` and
+    whitened residuals, stopped as above); ``converged`` is then the last
+    round's (the least-squares stage's is ``white.converged``). ``gls_starts``: a function of the least-squares optimum
+    (physical) giving other starts (k, n_params; physical) for the first GLS round: the
+    GLS objective is evaluated at them and at the optimum in one vmapped batch, and LM
+    starts from the lowest (starts outside the profile's bounds are left out). The
+    least-squares and GLS objectives weigh the record differently, and where the GLS one
+    has several basins (a short settlement deeper than the slab can follow) the least-
+    squares optimum can lie in the wrong one; ``scan`` passes amplitudes and centres
+    around it (``scan.BASIN_SCALES``, ``scan.BASIN_OFFSETS``). With several passes, ``predicted`` and
     ``measured`` are tuples (one array per pass) and ``noise`` a tuple of
     models.
 
@@ -565,16 +573,24 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
             say(f"noise levels (round {k + 1}{'' if len(models) == 1 else f', pass {j + 1}'}): "
                 f"irregularity x{m.irregularity_scale:.3g} of the PSD, sensor "
                 f"{m.sensor_std:.3g} m/s^2")
+        weigh = [_whitener(m) for m in models]
+        kappa = _prior_weight(passes, [m.mean_variance for m in models])
+        if k == 0 and gls_starts is not None:
+            moved = _best_start(theta, gls_starts, passes, profile, data, key, weigh, kappa,
+                                say)
+            if moved is not None:
+                theta, at_theta = moved, None
         lm = _levenberg_marquardt(
-            theta, data, key, weigh=[_whitener(m) for m in models],
-            kappa=_prior_weight(passes, [m.mean_variance for m in models]), max_steps=lm_steps,
+            theta, data, key, weigh=weigh, kappa=kappa, max_steps=lm_steps,
             gtol=0.0, ftol=ftol, say=say, phase="gls", history=history, at_theta=at_theta,
             max_rejections=max_rejections, rough_tol=lambda phi: 0.5)  # it is chi^2 / 2
         theta, residuals, at_theta = lm.theta, lm.residuals, lm.at_theta
         say(f"  GLS: objective {lm.trace[0]:.6g} -> {lm.trace[-1]:.6g} in {lm.steps} LM "
             f"steps ({lm.reason}): {profile.describe(profile.to_physical(theta))}")
     p = np.asarray(profile.to_physical(theta))
-    converged = white.converged and lm.converged
+    # the estimate is the GLS's: its convergence is the fit's (white.converged keeps the
+    # least-squares stage's, which may be cut short when it only supplies a start)
+    converged = lm.converged
     cov = _covariance([_whitener(m)(J) for m, J in zip(models, lm.jacobians_physical(profile))],
                       lm.residuals, passes, models, lm.penalty_hessian_physical(profile))
     penalty = float(profile.penalty(jnp.asarray(p)))
@@ -585,12 +601,36 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
         loss=data_loss + penalty, data_loss=data_loss,
         residual_rms=float(np.sqrt(np.mean(np.concatenate(residuals) ** 2))),
         iterations=len(history), converged=bool(converged),
-        reason=white.reason if converged else f"GLS: {lm.reason}", history=tuple(history),
+        reason=f"GLS: {lm.reason}", history=tuple(history),
         predicted=_stack([np.asarray(m) + r for m, r in zip(measured, residuals)]),
         noise=_stack(models), white=white, seconds=time.perf_counter() - t_start)
     say(f"GLS {'converged' if converged else 'NOT converged'}; residual RMS "
         f"{result.residual_rms:.4g} m/s^2")
     return result
+
+
+def _best_start(theta, gls_starts, passes, profile, data, key, weigh, kappa, say):
+    """The lowest of ``gls_starts``' points under the GLS objective, unconstrained, if it is
+    lower than ``theta``'s; else None."""
+    p = np.asarray(profile.to_physical(jnp.asarray(theta)))
+    P = np.asarray(gls_starts(p), float).reshape(-1, profile.n_params)
+    Theta = [np.asarray(theta)]
+    for q in P:
+        try:
+            t = np.asarray(profile.to_unconstrained(q))
+            for e in passes:
+                e.check_time_step(profile.settlement(jnp.asarray(q)))
+        except ValueError:
+            continue
+        Theta.append(t)
+    phis = _objectives(np.stack(Theta), data, key, weigh, kappa)
+    best = int(np.argmin(phis))
+    say(f"GLS starts: {len(Theta) - 1} of {len(P)} within bounds; objective "
+        f"{phis[0]:.6g} at the least-squares optimum, {phis[best]:.6g} at the lowest")
+    if best == 0:
+        return None
+    say(f"  starting from {profile.describe(profile.to_physical(jnp.asarray(Theta[best])))}")
+    return Theta[best]
 
 
 def _prior_weight(passes, variances):
@@ -672,15 +712,21 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
     at most ``gtol``, when the undamped Gauss-Newton step predicts a decrease of at most
     ``ftol`` relative (the optimum at Gauss-Newton's quadratic accuracy), after
     ``max_steps`` steps, or when no damping makes a step that lowers the objective.
-    Marquardt's diagonal damping is raised (x4) after a rejected step and lowered (/3)
-    after an accepted one. ``max_rejections`` rejected steps running (if given) stop it: the
-    objective is rough on the scale of the steps (seen in scan windows at the paper's
-    resolution: GLS trials rejected while the predicted decrease stayed above ``ftol``;
-    each trial is a Jacobian); that counts as converged when the
-    undamped step's predicted decrease is at most ``rough_tol(phi)``: the objective's
-    change that is chi^2 / 2 = 0.5, an optimum known to within a standard deviation
-    (None: never). ``at_theta``: ``_jacobian``'s output at ``theta`` if known (an
-    earlier stage ended there: its ``_LMResult.at_theta``), which saves one evaluation."""
+    Marquardt's diagonal damping is lowered (/3) after an accepted step. A step that does
+    not lower the objective is backtracked: the objective at ``BACKTRACK`` fractions of it,
+    one vmapped batch of plain runs (no Jacobian); the best is taken if it is lower and the
+    damping raised to shorten the next step alike, else the damping is raised x16 and the
+    step counts as rejected. Raising the damping alone (x4 from 1e-3) barely shortens a
+    step, so each rejected trial, a Jacobian, repeated almost the same step: in scan
+    windows of short, deep settlements the GLS objective is smooth (its Jacobian matches
+    finite differences) but curved away from Gauss-Newton's quadratic past a third of the
+    step, and LM stopped with a predicted decrease of 6 in chi^2 / 2 that a third of the
+    step realised in half. ``max_rejections`` rejected steps running (if given) stop
+    it; that counts as converged when the undamped step's predicted decrease is at most
+    ``rough_tol(phi)``: the objective's change that is chi^2 / 2 = 0.5, an optimum known to
+    within a standard deviation (None: never). ``at_theta``: ``_jacobian``'s output at
+    ``theta`` if known (an earlier stage ended there: its ``_LMResult.at_theta``), which
+    saves one evaluation."""
     profile = key.value
 
     def evaluate(th, known=None):
@@ -693,6 +739,11 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
         g = Jw.T @ rw + kappa * np.asarray(g_pen)
         H = Jw.T @ Jw + kappa * np.asarray(H_pen)
         return phi, g, H, (r, J, pen, g_pen, H_pen)
+
+    def backtrack(th, step):
+        phis = _objectives(th + np.outer(BACKTRACK, step), passes, key, weigh, kappa)
+        k = int(np.argmin(phis))
+        return BACKTRACK[k], phis[k]
 
     theta = np.asarray(theta, float)
     phi, g, H, raw = evaluate(theta, at_theta)
@@ -719,6 +770,13 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
         trial = evaluate(theta + step)
         steps += 1
         _log(history, say, len(history) + 1, phase, phi, gmax, profile, theta)
+        if not (math.isfinite(trial[0]) and trial[0] < phi):
+            t, phi_t = backtrack(theta, step)
+            if phi_t < phi:
+                step = t * step
+                trial = evaluate(theta + step)
+                # damping that shortens a Marquardt-scaled step about as much
+                lam = max(4.0 * lam, 1.0 / t - 1.0) * 3.0  # /3 on acceptance below
         if math.isfinite(trial[0]) and trial[0] < phi:
             theta = theta + step
             phi, g, H, raw = trial
@@ -726,7 +784,7 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
             lam /= 3.0
             rejected = 0
         else:
-            lam *= 4.0
+            lam *= 16.0
             rejected += 1
             if max_rejections is not None and rejected >= max_rejections:
                 converged = rough_tol is not None and 0.0 <= pred <= rough_tol(phi)
@@ -737,6 +795,34 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
                 reason = "no step lowers the objective"
                 break
     return _LMResult(theta, raw[0], raw[1], trace, steps, converged, reason, raw)
+
+
+# fractions of a rejected Levenberg-Marquardt step tried at once (one batch of plain runs)
+BACKTRACK = (0.5, 0.25, 0.1, 0.03)
+
+
+def _objectives(Theta, passes, key, weigh, kappa):
+    """(k,) ``_levenberg_marquardt``'s objective at the points ``Theta`` (k, n_params;
+    unconstrained), from one batch of plain runs; inf where it is not finite."""
+    R, pens = _trial_residuals(jnp.asarray(Theta), passes, profile=key)
+    R, pens = [np.asarray(x) for x in R], np.asarray(pens)
+    phis = np.array([0.5 * sum(float(np.sum(w(x[i]) ** 2)) for w, x in zip(weigh, R))
+                     + kappa * float(pens[i]) for i in range(len(pens))])
+    return np.where(np.isfinite(phis), phis, np.inf)
+
+
+@functools.partial(jax.jit, static_argnames=("profile",))
+def _trial_residuals(Theta, passes, *, profile):
+    """Each pass's residual (k, n_i) at the points ``Theta`` (k, n_params; unconstrained)
+    and the penalty there (k,): one vmapped batch of plain runs."""
+    profile = profile.value
+
+    def one(th):
+        p = profile.to_physical(th)
+        s = profile.settlement(p)
+        return tuple(_predict(d, s) - d.measured for d in passes), profile.penalty(p)
+
+    return jax.vmap(one)(Theta)
 
 
 def _gls_solver(passes, profile, lm_steps):

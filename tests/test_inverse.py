@@ -490,6 +490,38 @@ def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
         assert direct[0] < min(direct[1:])
 
 
+def test_the_gls_stage_starts_from_the_lowest_of_the_given_starts():
+    """``gls_starts``: the first GLS round starts from the lowest of the starts given (and
+    the least-squares optimum) under its own objective, computed here from the round's
+    noise model; starts outside the profile's bounds are left out; a start no better than
+    the least-squares optimum changes nothing."""
+    truth = np.array([0.010, 8.0, 37.0])
+    rec = synthesize(jt.CosineSettlement(*truth), speed=SPEED, key=jax.random.PRNGKey(7), x0=X0,
+                     noise=0.05, duration=0.5, **MODEL)
+    exp = _experiment(rec)
+    profile = CosineProfile(window=(30.0, 44.0))
+    # a least-squares stage stopped after one step, far from the optimum
+    kw = dict(start=[0.005, 9.0, 38.0], max_iter=1, gls_rounds=1, lm_steps=1)
+    said = []
+    moved = fit(exp, profile, gls_starts=lambda p: [truth, [0.010, 8.0, 43.0]],
+                progress=said.append, **kw)
+    assert any("1 of 2 within bounds" in line for line in said)
+
+    def chi2_half(p):
+        return 0.5 * float(np.sum(np.asarray(
+            moved.noise.whiten(exp.residual(profile.settlement(jnp.asarray(p))))) ** 2))
+
+    first_gls = next(h for h in moved.history if h[1] == "gls")
+    assert first_gls[2] == pytest.approx(chi2_half(truth), rel=1e-9)
+    assert chi2_half(truth) < chi2_half(moved.white.params)
+
+    plain = fit(exp, profile, progress=None, **kw)
+    worse = fit(exp, profile, gls_starts=lambda p: [p * np.array([3.0, 1.0, 1.0])],
+                progress=None, **kw)
+    np.testing.assert_array_equal(worse.params, plain.params)
+    assert np.abs(moved.params - plain.params).max() > 1e-4
+
+
 def test_a_second_record_with_the_same_layout_reuses_the_compiled_fit():
     """Records are arguments of the fit's compiled pieces, not constants in them: a second
     record of the same layout (another settlement, another noise draw, another speed)
