@@ -576,8 +576,7 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
         weigh = [_whitener(m) for m in models]
         kappa = _prior_weight(passes, [m.mean_variance for m in models])
         if k == 0 and gls_starts is not None:
-            moved = _best_start(theta, gls_starts, passes, profile, data, key, weigh, kappa,
-                                say)
+            moved = _best_start(theta, gls_starts, profile, data, key, weigh, kappa, say)
             if moved is not None:
                 theta, at_theta = moved, None
         lm = _levenberg_marquardt(
@@ -609,20 +608,20 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
     return result
 
 
-def _best_start(theta, gls_starts, passes, profile, data, key, weigh, kappa, say):
+def _best_start(theta, gls_starts, profile, data, key, weigh, kappa, say):
     """The lowest of ``gls_starts``' points under the GLS objective, unconstrained, if it is
-    lower than ``theta``'s; else None."""
+    lower than ``theta``'s; else None. No per-start ``check_time_step`` (a static solve and
+    an eigendecomposition, 0.35 s each on a scan window: as long as the batch itself): like
+    LM's own trial points, a start the compiled run cannot take gives a non-finite
+    objective, which is never the lowest."""
     p = np.asarray(profile.to_physical(jnp.asarray(theta)))
     P = np.asarray(gls_starts(p), float).reshape(-1, profile.n_params)
     Theta = [np.asarray(theta)]
     for q in P:
         try:
-            t = np.asarray(profile.to_unconstrained(q))
-            for e in passes:
-                e.check_time_step(profile.settlement(jnp.asarray(q)))
-        except ValueError:
+            Theta.append(np.asarray(profile.to_unconstrained(q)))
+        except ValueError:  # outside the profile's bounds
             continue
-        Theta.append(t)
     phis = _objectives(np.stack(Theta), data, key, weigh, kappa)
     best = int(np.argmin(phis))
     say(f"GLS starts: {len(Theta) - 1} of {len(P)} within bounds; objective "
