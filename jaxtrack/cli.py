@@ -576,8 +576,12 @@ def _cmd_fit(args) -> int:
         if start.size % scale.size == 0:
             start = start * np.tile(scale, start.size // scale.size)
     exp = passes[0] if len(passes) == 1 else passes
+    # one cosine under correlated noise: the GLS objective can have a second basin that the
+    # least-squares optimum lies in (profiles.BASIN_SCALES)
+    basins = ({"gls_starts": profile.basin_starts}
+              if kind == "cosine" and count == 1 and args.noise == "correlated" else {})
     result = fit(exp, profile, noise=args.noise, start=start, method=args.method,
-                 max_iter=args.max_iter, adam_steps=args.adam_steps)
+                 max_iter=args.max_iter, adam_steps=args.adam_steps, **basins)
 
     summary = write_fit(args.out, result, exp, resolution=args.resolution, vehicle=args.vehicle)
     for key in ("amplitude_mm", "wavelength_m", "centre_m"):

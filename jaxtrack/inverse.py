@@ -519,7 +519,7 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
     least-squares and GLS objectives weigh the record differently, and where the GLS one
     has several basins (a short settlement deeper than the slab can follow) the least-
     squares optimum can lie in the wrong one; ``scan`` passes amplitudes and centres
-    around it (``scan.BASIN_SCALES``, ``scan.BASIN_OFFSETS``). With several passes, ``predicted`` and
+    around it (``CosineProfile.basin_starts``). With several passes, ``predicted`` and
     ``measured`` are tuples (one array per pass) and ``noise`` a tuple of
     models.
 

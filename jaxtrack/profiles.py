@@ -31,7 +31,7 @@ from ._types import ArrayLike, RealArrayLike, RealScalarLike
 from .settlement import AbstractSettlement, CosineSettlement, FreeFormSettlement, SettlementSum
 
 __all__ = ["AbstractProfile", "CosineProfile", "FreeProfile", "DEFAULT_WAVELENGTH_RANGE", "DEFAULT_NODE_SPACING",
-           "DEFAULT_SMOOTHNESS"]
+           "DEFAULT_SMOOTHNESS", "BASIN_SCALES", "BASIN_OFFSETS"]
 
 # Settlement wavelengths of practical interest on high-speed lines run from a few
 # metres (a single slab) to a few tens of metres (culvert and bridge transitions).
@@ -44,6 +44,17 @@ AMPLITUDE_SCALE = 0.010  # m
 # 4 and 16 mm, at twice the cost, ranked the best three shapes the same; one amplitude
 # judged as given (unscaled) would have started at the wrong wavelength (14 m, not 8.5).
 DEFAULT_GRID_AMPLITUDES = (0.008,)  # m
+# A single cosine's GLS stage starts from the lowest of these amplitudes (x the least-
+# squares optimum's) and centres (m from it) under the GLS objective (fit's gls_starts,
+# CosineProfile.basin_starts; scan and `jaxtrack fit` pass them): a short settlement deeper
+# than the slab can follow leaves it hanging, its response changes little with the
+# amplitude, and the GLS objective has two basins that least squares does not tell apart
+# (an 8 mm / 8.3 m settlement under four irregularity draws: least squares then GLS -29,
+# +4, -19, -0.3 %; from the lowest of these starts +3, +3, +7, +1 %). The centre is in the
+# grid because the whitened objective is sharp along it (0.4 m off costs ~40 in chi^2
+# there). One batch of 39 plain runs.
+BASIN_SCALES = (0.6, 0.75, 0.9, 1.0, 1.1, 1.25, 1.4, 1.6)
+BASIN_OFFSETS = (-0.4, -0.2, 0.0, 0.2, 0.4)  # m
 # Starts at exactly 0 m would be softplus(-inf); the smallest start is this (m).
 _FLOOR = 1e-6
 # Node spacing of the free-form profile: a fifth of a slab period, finer than the
@@ -230,6 +241,17 @@ class CosineProfile(AbstractProfile):
                     fracs = (np.arange(self.count) + shift) / self.count
                     rows.append(np.ravel([[a, w, lo + 0.5 * w + span * f] for f in fracs]))
         return np.asarray(rows)
+
+    def basin_starts(self, p: RealArrayLike) -> Float[np.ndarray, "n 3"]:
+        """Starts (39, 3) around one cosine's ``p`` for ``fit(gls_starts=)``: amplitude x
+        ``BASIN_SCALES``, centre + ``BASIN_OFFSETS``, the wavelength kept; ``p`` itself left
+        out. Some may lie outside the bounds (``fit`` leaves those out)."""
+        if self.count != 1:
+            raise ValueError(f"basin_starts is for one cosine; this profile has count = "
+                             f"{self.count}")
+        a, w, c = np.asarray(p, float).reshape(3)
+        return np.array([[s * a, w, c + dc] for s in BASIN_SCALES for dc in BASIN_OFFSETS
+                         if (s, dc) != (1.0, 0.0)])
 
     def describe(self, p: RealArrayLike) -> str:
         p = np.asarray(p).reshape(self.count, 3)

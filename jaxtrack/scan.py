@@ -145,18 +145,10 @@ FIT_FTOL = 1e-4
 # decrease: the objective is rough on the steps' scale; each trial is a Jacobian, and the
 # GLS rounds in scan windows at the paper's resolution had spent 4-8 of them so)
 FIT_MAX_REJECTIONS = 3
-# A single cosine's first GLS round starts from the lowest of these amplitudes (x the least-
-# squares optimum's) and centres (m from it) under the GLS objective (fit's gls_starts): a
-# short settlement deeper than the slab can follow leaves it hanging, its response changes
-# little with the amplitude, and the GLS objective has two basins that least squares does
-# not tell apart (an 8 mm / 8.3 m settlement under four irregularity draws: least squares
-# then GLS -29, +4, -19, -0.3 %; from the lowest of these starts +3, +3, +7, +1 %). The
-# centre is in the grid because the whitened objective is sharp along it (0.4 m off costs
-# ~40 in chi^2 there). One batch of 39 plain runs per detection.
-BASIN_SCALES = (0.6, 0.75, 0.9, 1.0, 1.1, 1.25, 1.4, 1.6)
-BASIN_OFFSETS = (-0.4, -0.2, 0.0, 0.2, 0.4)  # m
-# ... so its least-squares stage only supplies the grid's centre and the first noise levels,
-# and stops after this many LM steps (each a Jacobian: 3-4 s at the paper's resolution)
+# A single cosine's GLS stage starts from the lowest of profiles.BASIN_SCALES x
+# BASIN_OFFSETS around the least-squares optimum, so that stage only supplies the grid's
+# centre and the first noise levels: it stops after this many LM steps (each a Jacobian,
+# 3-4 s at the paper's resolution)
 FIT_LS_STEPS = 4
 # The least share of a window's mean noise variance that the sensor's white noise must hold.
 # The irregularity's response has a smooth covariance whose eigenvalues fall to round-off, so
@@ -834,16 +826,10 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
         wl = min(max(wave, prof.wavelength_bounds[0] + 0.1), prof.wavelength_bounds[1] - 0.1)
         c = min(max(centre - shift, lo + 0.5 * wl + 0.05), hi - 0.5 * wl - 0.05)
         start = np.array([min(max(row["amplitude_mm"] * 1e-3, 1e-4), 0.05), wl, c])
-    single = {"gls_starts": _basin_starts, "max_iter": FIT_LS_STEPS} if count == 1 else {}
+    single = {"gls_starts": prof.basin_starts, "max_iter": FIT_LS_STEPS} if count == 1 else {}
     result = fit(exp, prof, start=start, noise=noise, ftol=FIT_FTOL,
                  max_rejections=FIT_MAX_REJECTIONS, progress=None, **single)
     return DetectionFit(result, first, shift)
-
-
-def _basin_starts(p):
-    """(39, 3) single-cosine starts around ``p``: ``BASIN_SCALES`` x ``BASIN_OFFSETS``."""
-    return np.array([[a * p[0], p[1], p[2] + dc] for a in BASIN_SCALES for dc in BASIN_OFFSETS
-                     if (a, dc) != (1.0, 0.0)])
 
 
 def _response(record, index, n, fitted, *, track, vehicle, modes, dt, contact, sensor_offset):

@@ -144,6 +144,38 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
     assert " lm " in printed and "converged" in printed
 
 
+def test_fit_command_passes_basin_starts_for_one_cosine_under_correlated_noise(
+        tmp_path, monkeypatch):
+    """Which fits get CosineProfile.basin_starts as their GLS starts: one cosine with the
+    correlated noise model (the default), not white noise, several cosines or the free form
+    (inverse.fit replaced: only its arguments are looked at)."""
+    from jaxtrack import inverse
+
+    record = tmp_path / "measured.csv"
+    t = np.arange(1000) / 2000.0  # 0.5 s: every wheelset crosses ~20 m
+    with record.open("w") as f:
+        f.write("time_s,carbody_acc_m_s2,position_m\n")
+        for ti in t:
+            f.write(f"{ti:.6f},{0.01 * np.sin(60.0 * ti):.6e},{30.0 + 83.3 * ti:.6f}\n")
+
+    class Called(Exception):
+        pass
+
+    def spy(exp, profile, **kw):
+        raise Called(profile, kw.get("gls_starts"))
+
+    monkeypatch.setattr(inverse, "fit", spy)
+    for extra, wanted in (([], True), (["--noise", "white"], False),
+                          (["--profile", "cosines:2"], False), (["--profile", "free"], False)):
+        with pytest.raises(Called) as got:
+            main(["fit", str(record), "--resolution", "coarse", "--track-slabs", "14",
+                  "--out", str(tmp_path / "fit"), *extra])
+        profile, starts = got.value.args
+        assert (starts is not None) == wanted, extra
+        if wanted:
+            assert starts.__func__ is type(profile).basin_starts and starts.__self__ is profile
+
+
 @pytest.mark.slow
 def test_run_command_with_a_train(tmp_path, capsys):
     """--cars 2: the section and track move so the rear car starts on the track; the summary

@@ -39,8 +39,7 @@ def test_line_and_scan_defaults_are_documented():
                        (scan, ("TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "DEFAULT_WAVELENGTHS",
                                "SPEED_BIN", "NOISE_SPEED_BIN", "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM",
                                "TEMPLATE_ERROR", "SCAN_SLABS", "FIT_LEAD", "FIT_TAIL",
-                               "FIT_QUANTUM", "FIT_FTOL", "FIT_MAX_REJECTIONS", "MIN_SENSOR_SHARE",
-                               "BASIN_SCALES", "BASIN_OFFSETS"))):
+                               "FIT_QUANTUM", "FIT_FTOL", "FIT_MAX_REJECTIONS", "MIN_SENSOR_SHARE"))):
         for name in names:
             assert hasattr(mod, name)
             assert f"`{mod.__name__.split('.')[-1]}.{name}`" in DOCS, name
@@ -56,7 +55,8 @@ def test_inverse_defaults_are_documented():
                       (noise, "SPEED_RANGE_STEP"),
                       (inverse, "DEFAULT_GLS_ROUNDS"), (inverse, "DEFAULT_LM_STEPS"),
                       (profiles, "DEFAULT_GRID_AMPLITUDES"), (inverse, "START_DAMPING"),
-                      (inverse, "BACKTRACK")):
+                      (inverse, "BACKTRACK"), (profiles, "BASIN_SCALES"),
+                      (profiles, "BASIN_OFFSETS")):
         assert hasattr(mod, name)
         assert f"{mod.__name__.split('.')[-1]}.{name}" in DOCS, name
 

@@ -522,6 +522,20 @@ def test_the_gls_stage_starts_from_the_lowest_of_the_given_starts():
     assert np.abs(moved.params - plain.params).max() > 1e-4
 
 
+def test_basin_starts_scale_the_amplitude_and_move_the_centre_around_one_cosine():
+    from jaxtrack.profiles import BASIN_OFFSETS, BASIN_SCALES
+
+    p = np.array([0.008, 9.0, 40.0])
+    P = CosineProfile(window=(30.0, 50.0)).basin_starts(p)
+    assert P.shape == (len(BASIN_SCALES) * len(BASIN_OFFSETS) - 1, 3)
+    assert not np.any(np.all(P == p, axis=1))  # the optimum itself is fit's own start
+    assert set(np.round(P[:, 0] / p[0], 12)) == set(BASIN_SCALES)
+    assert set(np.round(P[:, 2] - p[2], 12)) == set(BASIN_OFFSETS)
+    np.testing.assert_array_equal(P[:, 1], p[1])
+    with pytest.raises(ValueError, match="count = 2"):
+        CosineProfile(window=(30.0, 50.0), count=2).basin_starts(np.tile(p, 2))
+
+
 def test_a_second_record_with_the_same_layout_reuses_the_compiled_fit():
     """Records are arguments of the fit's compiled pieces, not constants in them: a second
     record of the same layout (another settlement, another noise draw, another speed)
