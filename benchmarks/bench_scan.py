@@ -10,7 +10,9 @@ moving track segment's cost against one long track, measured in one run.
   5-12 mm, wavelength 8-20 m, at least 150 m apart, random irregularity, 5 % noise, from
   300 km/h braking at 0.25 m/s^2; each from one continuous line run), scanned one by one
   in one process: km per minute, the share of the time spent compiling (JAX's compile
-  events), peak memory, and each settlement against the truth.
+  events), peak memory, each settlement against the truth, and the highest peak each
+  detection left within a window's reach once taken out, against what the side-lobe rule
+  (``scan._same``: ``FIT_ERROR``) merges.
 * **Baseline**: the scan without templates, one ``fit`` (multi-start grid, correlated
   noise) per window of the record (windows half a scan window apart): two windows timed,
   the kilometre's windows extrapolated.
@@ -51,6 +53,30 @@ def _truths(rng):
             centres.append(c)
     return tuple(jt.CosineSettlement(1e-3 * rng.uniform(5.0, 12.0), rng.uniform(8.0, 20.0), c)
                  for c in sorted(centres))
+
+
+def _leftovers(res, false, truth):
+    """Per true settlement detected: (the highest peak it left within a window's reach, off
+    its place, once taken out; the highest a peak there may be and still be merged into it
+    by scan._same; [the peaks above the threshold there: merged into it, false detections])."""
+    reach = res.info["window_samples"] / res.info["rate_hz"] * min(res.info["speed_range_m_s"])
+    out = []
+    for s in truth:
+        d = next((d for d in res.detections if abs(d["centre_m"] - float(s.centre)) < 5.0), None)
+        if d is None:
+            continue
+        off = 0.5 * (d["wavelength_m"] + float(s.wavelength))
+        mine = [q["statistic"] for q in res.info["merged_peaks"]
+                if q["detection_centre_m"] == d["centre_m"]
+                and abs(q["centre_m"] - d["centre_m"]) >= off]
+        mine += [f["statistic"] for f in false if off <= abs(f["centre_m"] - d["centre_m"]) < reach]
+        error = sc.FIT_ERROR if "fit_converged" in d else sc.TEMPLATE_ERROR
+        bound = (error * math.sqrt(d["statistic"]) + math.sqrt(res.threshold)) ** 2
+        print(f"  {float(s.centre):.1f} m (LR {d['statistic']:.3g}): the highest peak it left "
+              f"within reach LR {d['leftover_statistic']:.3g} (merged up to {bound:.3g}); above "
+              "the threshold there: " + (", ".join(f"{q:.3g}" for q in mine) or "none"))
+        out.append((d["leftover_statistic"], bound, mine))
+    return out
 
 
 def _record(key, settlement, model):
@@ -115,7 +141,7 @@ def main():
     line_cost({"modes": seg_modes, "dt": dt, "resolution": args.resolution})
 
     rng = np.random.default_rng(0)
-    rows, rates, compile_share = [], [], []
+    rows, rates, compile_share, leftovers, thresholds = [], [], [], [], []
     for i in range(args.records):
         truth = _truths(rng)
         t0 = time.perf_counter()
@@ -127,6 +153,7 @@ def main():
                       progress=None)
         seconds = time.perf_counter() - t0
         km = res.info["length_km"]
+        thresholds.append(res.threshold)
         rates.append(km / seconds * 60.0)
         compile_share.append((sum(_COMPILE) - before) / seconds)
         print(f"record {i}: synthesised in {t_synth:.1f} s; scanned {km:.3f} km in {seconds:.1f} s "
@@ -157,6 +184,7 @@ def main():
             print(f"  FALSE detection at {d['centre_m']:.1f} m: {d['amplitude_mm']:.2f} mm, "
                   f"{d['wavelength_m']:.2f} m, LR {d['statistic']:.3g}, false-alarm probability "
                   f"{d['false_alarm_probability']:.3g}")
+        leftovers.extend(_leftovers(res, found, truth))
     if rows:
         hit = [r for r in rows if r[2] is not None]
         ok = [r for r in hit
@@ -165,6 +193,15 @@ def main():
               and abs(r[2]["centre_m"] - float(r[1].centre)) <= 1.0]
         print(f"settlements found {len(hit)}/{len(rows)}; within the tolerances {len(ok)}/"
               f"{len(rows)}")
+        if leftovers:
+            left = np.array([q[0] for q in leftovers])
+            print(f"leftovers (the highest peak within a window's reach of a true settlement's "
+                  f"detection, off its place, once it was taken out): LR {left.min():.3g}-"
+                  f"{left.max():.3g} (median {np.median(left):.3g}; thresholds "
+                  f"{min(thresholds):.3g}-{max(thresholds):.3g}); "
+                  f"{sum(q[0] > q[1] for q in leftovers)} of {left.size} past what scan._same "
+                  f"merges; peaks above the threshold near a detection: "
+                  f"{sum(len(q[2]) for q in leftovers)} (merged or false)")
         print(f"scan rate: {np.median(rates):.2f} km/min (median of {len(rates)}; first "
               f"{rates[0]:.2f}, compiling {100 * compile_share[0]:.0f} % of it; later "
               f"compiling {100 * np.mean(compile_share[1:] or [0.0]):.0f} %); peak RSS "

@@ -37,11 +37,14 @@ every sample. Four stages:
    record; the windows it overlaps are evaluated again, until none is above.
    Taking each out removes its side lobes (a template moved by the bogie distance
    still matches a settlement's response in part). A peak at a detection's place
-   (within half their wavelengths), or within a window's reach of it and below
-   ``TEMPLATE_ERROR``^2 of its statistic, is what the model could not take out,
-   not a settlement of its own. Without fits (``fit_detections=False``, and in
-   the first round, which only finds where the noise levels must not be
-   estimated) the scaled template is taken out instead.
+   (within half their wavelengths) is what the model could not take out, not a
+   settlement of its own; so is one within a window's reach of it that is under the
+   threshold once the most the detection can have left there is taken from it:
+   the statistic's square root is linear in the record, so what is left adds to the
+   noise's own peak by at most its whitened size, ``FIT_ERROR`` (``TEMPLATE_ERROR``
+   for a scaled template) times the detection's square-root statistic. Without fits
+   (``fit_detections=False``, and in the first round, which only finds where the
+   noise levels must not be estimated) the scaled template is taken out instead.
 4. **Threshold.** The threshold is the statistic's peak height that
    settlement-free line exceeds ``false_alarm_rate`` times per km: estimated from
    records drawn from the fitted noise model (stationary Gaussian by FFT synthesis
@@ -129,9 +132,16 @@ _CHUNK = 1 << 15  # samples per FFT chunk
 MAX_DETECTIONS_PER_KM = 50  # the greedy detection stops there at the latest
 # How well a scaled template matches a settlement's response, relative: it misses the
 # response's non-linearity in the amplitude (contact loss), the wavelength grid's spacing and
-# the speed bin's width. Taken out, a detection leaves up to this share (squared) of its
-# statistic in the windows it reaches; a smaller peak there is not a settlement of its own.
+# the speed bin's width. Taken out, a detection leaves at most this share of its whitened
+# size, so it lifts a peak within its reach by up to this share of its sqrt LR (_same).
 TEMPLATE_ERROR = 0.25
+# The same for a detection's fitted response. Measured on the README's record (seed 3): what
+# the fit of its 8 mm / 8.3 m settlement left, 15.6 m past it where the rear bogie meets
+# it, lifted a noise peak from LR 12.3 (the same record synthesised without that
+# settlement) to 21.4, over the threshold (19.4): sqrt LR 3.51 -> 4.63, 0.062 of the
+# detection's (sqrt 328 = 18.1). 0.1 for margin; near a detection of LR 1000 a peak then
+# needs ~57 to count (the settlements of 5-12 mm that bench_scan draws give 100-1300).
+FIT_ERROR = 0.1
 # A detection's fit window: from FIT_LEAD before its section until the rear wheelset is
 # FIT_TAIL past it, rounded up to whole FIT_QUANTUM samples (a few layouts, each compiled
 # once); half a scan window for the paper's settlement, so each fit costs half as much.
@@ -173,7 +183,9 @@ class ScanResult:
     """What a scan found. Positions are the record's (m), SI inside."""
 
     detections: list
-    """One dict per detection (see ``rows``)."""
+    """One dict per detection (see ``rows``); besides the settlements.csv columns,
+    ``leftover_statistic`` and ``leftover_centre_m``: the highest peak it left within a
+    window's reach, off its place, once taken out."""
     position: Float[np.ndarray, " n_windows"]
     """m, the centre each window's statistic is of."""
     statistic: Float[np.ndarray, " n_windows"]
@@ -191,7 +203,9 @@ class ScanResult:
     gaps: list
     """(t0, t1) s where samples were missing (skipped)."""
     info: dict
-    """Settings, kinematics, timings."""
+    """Settings, kinematics, timings; ``merged_peaks``: the peaks above the threshold taken
+    for what a detection left (``centre_m``, ``statistic``, ``detection_centre_m``,
+    ``share`` of the detection's statistic)."""
 
     def rows(self) -> list:
         return [dict(d) for d in self.detections]
@@ -351,17 +365,22 @@ def _statistic(y, H, E):
     return jnp.max(lr, axis=-2), jnp.argmax(lr, axis=-2), a
 
 
-def _same(known, new, reach):
+def _same(known, new, reach, threshold):
     """Whether peak ``new`` is what detection ``known`` left: at its place (within half their
-    wavelengths), or within a window's ``reach`` and under ``TEMPLATE_ERROR``^2 of it."""
+    wavelengths), or within a window's ``reach`` and under the threshold once the most that
+    ``known`` can have left there (its ``_error`` x its sqrt LR) is taken from it: the
+    matched filter is linear in the record, so what a detection leaves adds to the noise's
+    peak in sqrt LR, by at most its whitened size."""
     apart = abs(known["centre_m"] - new["centre_m"])
     return apart < 0.5 * (known["wavelength_m"] + new["wavelength_m"]) or (
-        apart < reach and new["statistic"] < TEMPLATE_ERROR**2 * known["statistic"])
+        apart < reach and math.sqrt(new["statistic"])
+        <= known["_error"] * math.sqrt(known["statistic"]) + math.sqrt(threshold))
 
 
-def _greedy_heights(y, st, which, amp, M, floor, *, spacing, reach, wavelengths, local):
+def _greedy_heights(y, st, which, amp, M, floor, *, spacing, reach, wavelengths, local, error):
     """Statistics of the detections the scan's greedy procedure (its scaled templates taken
-    out) makes on the calibration record ``y`` down to ``floor``; ``local(res, s0, s1)``
+    out, each detection's leftover taken as ``error``: the scan's) makes on the calibration
+    record ``y`` down to ``floor`` (which stands for the threshold); ``local(res, s0, s1)``
     evaluates windows s0..s1-1 of a residual. Positions: ``spacing`` m per sample."""
     n = M.shape[-1]
     res, st, which, amp = y.copy(), st.copy(), which.copy(), amp.copy()
@@ -371,8 +390,8 @@ def _greedy_heights(y, st, which, amp, M, floor, *, spacing, reach, wavelengths,
         if st[k] < floor:
             break
         row = {"centre_m": k * spacing, "wavelength_m": float(wavelengths[which[k]]),
-               "statistic": float(st[k])}
-        if not any(_same(d, row, reach) for d in found):
+               "statistic": float(st[k]), "_error": error}
+        if not any(_same(d, row, reach, floor) for d in found):
             found.append(row)
         res[k:k + n] -= amp[k] * M[which[k]]
         s0, s1 = max(0, k - n + 1), min(st.size, k + n)
@@ -586,7 +605,7 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
         taken out is the scaled template's, or with ``refine(row, piece, index)`` (it
         fits the detection) the fitted settlement's over the whole window."""
         H, E = filters(scale, sensor_var)
-        first, found = [], []
+        first, found, merged = [], [], []
         state = []
         for a, b in pieces:
             bins = window_bins(a, b)
@@ -609,11 +628,15 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
             a = pieces[p][0]
             g, c = int(which[k]), float(amp[k])
             row = {"centre_m": float(x[a + k] + LEAD), "amplitude_mm": 1e3 * TEMPLATE_AMPLITUDE * c,
-                   "wavelength_m": float(wavelengths[g]), "statistic": float(st[k])}
+                   "wavelength_m": float(wavelengths[g]), "statistic": float(st[k]),
+                   "_error": TEMPLATE_ERROR}
             response = c * M[bins[k], g]
             # what a detection leaves in the record, its model being only so exact, is that
             # detection, not another
-            if not any(_same(d, row, reach) for d in found):
+            of = next((d for d in found if _same(d, row, reach, threshold)), None)
+            if of is not None:
+                merged.append((row, of))
+            else:
                 found.append(row)
                 if refine is not None:
                     residual = record.acc.copy()
@@ -623,12 +646,22 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
                     row["fit"] = fitted
                     if fitted is not None:
                         response = fitted[1]
+                        row["_error"] = FIT_ERROR
             res[k:k + n] -= response
             s0, s1 = max(0, k - n + 1), min(st.size, k + n)
             st[s0:s1], which[s0:s1], amp[s0:s1] = evaluate(res, bins, H, E, s0, s1)
+            if of is None:
+                # the highest peak it left within reach, off its place (reported: how
+                # close to the side-lobe rule's bound its leftovers come)
+                apart = np.abs(x[a + s0:a + s1] + LEAD - row["centre_m"])
+                near = (apart < reach) & (
+                    apart >= 0.5 * (row["wavelength_m"] + wavelengths[which[s0:s1]]))
+                j = int(np.argmax(np.where(near, st[s0:s1], -1.0)))
+                row["leftover_statistic"] = float(st[s0 + j]) if near[j] else 0.0
+                row["leftover_centre_m"] = float(x[a + s0 + j] + LEAD)
         pos = np.concatenate([q[0] for q in first])
         return (found, pos, np.concatenate([q[1] for q in first]),
-                np.concatenate([q[2] for q in first]), H, E)
+                np.concatenate([q[2] for q in first]), H, E, merged)
 
     def refine(row, piece, index, data):
         """Fit a detection on ``data`` (the record with the detections before it taken out):
@@ -652,7 +685,7 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
         say(f"scan fits: {len(timing)} done, {np.mean(timing):.1f} s each")
         return result, response
 
-    def calibrate(scale, sensor_var, key):
+    def calibrate(scale, sensor_var, key, error):
         """Detection statistics per settlement-free km, from Gaussian records drawn from
         the noise model at each speed bin (kilometres in proportion to the record's windows
         in the bin), detected as the scan detects (greedy, templates taken out, ``_same``):
@@ -689,7 +722,8 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
                                            spacing=speeds[bk] / rate, reach=reach,
                                            wavelengths=wavelengths,
                                            local=lambda r, s0, s1, bk=bk: evaluate(
-                                               r, np.full(r.size, bk), H, E, s0, s1)))
+                                               r, np.full(r.size, bk), H, E, s0, s1),
+                                           error=error))
         return heights
 
     # round 1: levels from every window; detect; round 2: levels clear of the detections
@@ -700,9 +734,9 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
     _check_sensor_floor(record, scale, sensor_var, lam)
     noise_levels = {"round_1": {"irregularity_scale": scale,
                                 "sensor_std_m_s2": math.sqrt(sensor_var)}}
-    km = calibrate(scale, sensor_var, key_cal1)
+    km = calibrate(scale, sensor_var, key_cal1, TEMPLATE_ERROR)
     threshold = _threshold(km, false_alarm_rate)
-    found, pos, stat, wave, H, E = detect(scale, sensor_var, threshold)
+    found, pos, stat, wave, H, E, merged = detect(scale, sensor_var, threshold)
     timing = []
     if found:
         # where a detection's response is: its section, the vehicle over it, the ringing
@@ -713,10 +747,11 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
         except ValueError as err:
             say(f"scan: {err}; the first round's levels are kept")
         _check_sensor_floor(record, scale, sensor_var, lam)
-        km = calibrate(scale, sensor_var, key_cal2)
+        km = calibrate(scale, sensor_var, key_cal2,
+                       FIT_ERROR if fit_detections else TEMPLATE_ERROR)
         threshold = _threshold(km, false_alarm_rate)
-        found, pos, stat, wave, H, E = detect(scale, sensor_var, threshold,
-                                              refine if fit_detections else None)
+        found, pos, stat, wave, H, E, merged = detect(scale, sensor_var, threshold,
+                                                      refine if fit_detections else None)
     found.sort(key=lambda d: d["centre_m"])
     noise_levels["final"] = {"irregularity_scale": scale, "sensor_std_m_s2": math.sqrt(sensor_var)}
     say(f"scan: {len(found)} detection(s) above LR {threshold:.4g} (false-alarm rate "
@@ -725,9 +760,14 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
     for row in found:
         row["false_alarm_probability"] = _exceedance(km, row["statistic"])
         fitted = row.pop("fit", None)
+        row.pop("_error")
         fits.append(None if fitted is None else fitted[0])
         if fitted is not None:
             row.update(_fitted_columns(fitted[0].result, fitted[0].shift))
+    # after the fits moved the detections' centres
+    merged = [{"centre_m": row["centre_m"], "statistic": row["statistic"],
+               "detection_centre_m": of["centre_m"], "share": row["statistic"] / of["statistic"]}
+              for row, of in merged]
     t_fits = float(np.sum(timing))
     t_detect = time.perf_counter() - t0 - t_fits
     info = {"rate_hz": rate, "window_samples": n, "window_s": n / rate, "lead_m": LEAD,
@@ -738,6 +778,7 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
             "length_km": length_km, "sensor_offset_m": float(sensor_offset),
             "modes": [modes.rail, modes.slab, modes.base], "dt_s": dt,
             "skipped": [[float(t[a]), float(t[b - 1])] for a, b in short],
+            "merged_peaks": merged,
             "seconds": {"templates_and_noise_spectra": t_model,
                         "detection_and_calibration": t_detect, "fits": t_fits,
                         "total": time.perf_counter() - t_all}}

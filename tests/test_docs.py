@@ -38,7 +38,7 @@ def test_line_and_scan_defaults_are_documented():
     for mod, names in ((line, ("DEFAULT_HOP", "DEFAULT_BEHIND", "DEFAULT_AHEAD", "DEFAULT_LEAD_IN")),
                        (scan, ("TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "DEFAULT_WAVELENGTHS",
                                "SPEED_BIN", "NOISE_SPEED_BIN", "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM",
-                               "TEMPLATE_ERROR", "SCAN_SLABS", "FIT_LEAD", "FIT_TAIL",
+                               "TEMPLATE_ERROR", "FIT_ERROR", "SCAN_SLABS", "FIT_LEAD", "FIT_TAIL",
                                "FIT_QUANTUM", "FIT_FTOL", "FIT_MAX_REJECTIONS", "MIN_SENSOR_SHARE"))):
         for name in names:
             assert hasattr(mod, name)

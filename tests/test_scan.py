@@ -52,6 +52,40 @@ def test_statistic_is_the_gls_likelihood_ratio():
     assert float(neg[0]) == 0.0
 
 
+def test_a_leftover_lifts_the_square_root_statistic_by_at_most_its_whitened_size():
+    """The side-lobe rule's premise (scan._same): for any record y and leftover z,
+    sqrt LR(y + z) <= sqrt LR(y) + sqrt(z' Sigma^-1 z), equal when z is the template; and
+    the rule merges a peak within reach exactly when it is under the threshold once that
+    bound (error x the detection's sqrt LR) is taken from it."""
+    rng = np.random.default_rng(2)
+    n = 30
+    t = np.arange(n)
+    Sigma = 0.5 * np.exp(-np.abs(t[:, None] - t[None, :]) / 4.0) + 0.1 * np.eye(n)
+    m = np.sin(t / 3.0) * np.exp(-t / 10.0)
+    H = np.linalg.solve(Sigma, m)[None, :]
+    E = np.array([m @ H[0]])
+    L = np.linalg.cholesky(Sigma)
+
+    def root_lr(w):
+        return float(np.sqrt(sc._statistic(jnp.asarray(np.concatenate([w, [0.0]])),
+                                           jnp.asarray(H), jnp.asarray(E))[0][0]))
+
+    for _ in range(200):
+        y, z = L @ rng.normal(size=n), rng.normal(scale=rng.uniform(0.01, 1.0), size=n)
+        assert root_lr(y + z) <= root_lr(y) + np.sqrt(z @ np.linalg.solve(Sigma, z)) + 1e-12
+    y = L @ rng.normal(size=n) + 3.0 * m  # a peak: the bound is reached along the template
+    np.testing.assert_allclose(root_lr(y + 0.2 * m),
+                               root_lr(y) + np.sqrt(0.04 * m @ np.linalg.solve(Sigma, m)),
+                               rtol=1e-12)
+
+    known = {"centre_m": 100.0, "wavelength_m": 10.0, "statistic": 400.0, "_error": 0.1}
+    bound = (0.1 * 20.0 + np.sqrt(16.0)) ** 2  # 36: threshold 16
+    for stat, apart, merged in ((0.99 * bound, 50.0, True), (1.01 * bound, 50.0, False),
+                                (1.01 * bound, 5.0, True), (0.99 * bound, 120.0, False)):
+        new = {"centre_m": 100.0 + apart, "wavelength_m": 8.0, "statistic": stat}
+        assert sc._same(known, new, 110.0, 16.0) is merged, (stat, apart)
+
+
 def test_calibration_records_have_the_spectrum_s_covariance():
     """FFT synthesis from a one-sided PSD (a resonance at 2 Hz, white noise added): the lag
     covariances of 4000 records (one vmapped draw) against the spectrum's own
@@ -199,6 +233,12 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
     for r in rows:
         if all(abs(float(r["centre_m"]) - c) >= 5.0 for _, _, c in truth):
             assert float(r["statistic"]) < 2.0 * summary["threshold_likelihood_ratio"], r
+    # the peaks taken as a detection's leftovers name it by its fitted centre
+    centres = {d["centre_m"]: d["statistic"] for d in summary["detections"]}
+    for q in summary["merged_peaks"]:
+        of = min(centres, key=lambda c: abs(c - q["detection_centre_m"]))
+        assert of == pytest.approx(q["detection_centre_m"], abs=1e-6)
+        assert q["share"] == pytest.approx(q["statistic"] / centres[of], rel=1e-9)
     assert f"{len(rows)} settlement(s)" in capsys.readouterr().out
 
 
