@@ -70,7 +70,7 @@ def _leftovers(res, false, truth):
                 if q["detection_centre_m"] == d["centre_m"]
                 and abs(q["centre_m"] - d["centre_m"]) >= off]
         mine += [f["statistic"] for f in false if off <= abs(f["centre_m"] - d["centre_m"]) < reach]
-        error = sc.FIT_ERROR if "fit_converged" in d else sc.TEMPLATE_ERROR
+        error = sc.FIT_ERROR if d.get("fit_converged") else sc.TEMPLATE_ERROR
         bound = (error * math.sqrt(d["statistic"]) + math.sqrt(res.threshold)) ** 2
         print(f"  {float(s.centre):.1f} m (LR {d['statistic']:.3g}): the highest peak it left "
               f"within reach LR {d['leftover_statistic']:.3g} (merged up to {bound:.3g}); above "

@@ -40,8 +40,9 @@ every sample. Four stages:
    (within half their wavelengths) is what the model could not take out, not a
    settlement of its own; so is one within a window's reach of it that is under the
    threshold once the most the detection can have left there is taken from it:
-   the statistic's square root is linear in the record, so what is left adds to the
-   noise's own peak by at most its whitened size, ``FIT_ERROR`` (``TEMPLATE_ERROR``
+   the matched filter is linear in the record (its square root statistic, the positive
+   part, subadditive), so what is left adds to the noise's own peak by at most its
+   whitened size, ``FIT_ERROR`` (``TEMPLATE_ERROR``
    for a scaled template) times the detection's square-root statistic. Without fits
    (``fit_detections=False``, and in the first round, which only finds where the
    noise levels must not be estimated) the scaled template is taken out instead.
@@ -139,7 +140,7 @@ TEMPLATE_ERROR = 0.25
 # the fit of its 8 mm / 8.3 m settlement left, 15.6 m past it where the rear bogie meets
 # it, lifted a noise peak from LR 12.3 (the same record synthesised without that
 # settlement) to 21.4, over the threshold (19.4): sqrt LR 3.51 -> 4.63, 0.062 of the
-# detection's (sqrt 328 = 18.1). 0.1 for margin; near a detection of LR 1000 a peak then
+# detection's (sqrt 328 = 18.1). A converged fit's; 0.1 for margin; near a detection of LR 1000 a peak then
 # needs ~57 to count (the settlements of 5-12 mm that bench_scan draws give 100-1300).
 FIT_ERROR = 0.1
 # A detection's fit window: from FIT_LEAD before its section until the rear wheelset is
@@ -185,7 +186,7 @@ class ScanResult:
     detections: list
     """One dict per detection (see ``rows``); besides the settlements.csv columns,
     ``leftover_statistic`` and ``leftover_centre_m``: the highest peak it left within a
-    window's reach, off its place, once taken out."""
+    window's reach, off its place, once taken out (0 and None where none is)."""
     position: Float[np.ndarray, " n_windows"]
     """m, the centre each window's statistic is of."""
     statistic: Float[np.ndarray, " n_windows"]
@@ -204,8 +205,10 @@ class ScanResult:
     """(t0, t1) s where samples were missing (skipped)."""
     info: dict
     """Settings, kinematics, timings; ``merged_peaks``: the peaks above the threshold taken
-    for what a detection left (``centre_m``, ``statistic``, ``detection_centre_m``,
-    ``share`` of the detection's statistic)."""
+    for what a detection left (``centre_m`` and ``wavelength_m`` on the template grid,
+    ``statistic``, ``within`` its "place" or its "reach", ``detection_centre_m`` as fitted,
+    ``share`` of the detection's statistic; a spot picked again after its template was
+    taken out is listed again)."""
 
     def rows(self) -> list:
         return [dict(d) for d in self.detections]
@@ -369,8 +372,8 @@ def _same(known, new, reach, threshold):
     """Whether peak ``new`` is what detection ``known`` left: at its place (within half their
     wavelengths), or within a window's ``reach`` and under the threshold once the most that
     ``known`` can have left there (its ``_error`` x its sqrt LR) is taken from it: the
-    matched filter is linear in the record, so what a detection leaves adds to the noise's
-    peak in sqrt LR, by at most its whitened size."""
+    matched filter is linear in the record (sqrt LR, its positive part, subadditive), so what
+    a detection leaves adds to the noise's peak in sqrt LR, by at most its whitened size."""
     apart = abs(known["centre_m"] - new["centre_m"])
     return apart < 0.5 * (known["wavelength_m"] + new["wavelength_m"]) or (
         apart < reach and math.sqrt(new["statistic"])
@@ -635,7 +638,9 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
             # detection, not another
             of = next((d for d in found if _same(d, row, reach, threshold)), None)
             if of is not None:
-                merged.append((row, of))
+                apart = abs(of["centre_m"] - row["centre_m"])
+                merged.append((row, of, "place" if apart < 0.5 * (
+                    of["wavelength_m"] + row["wavelength_m"]) else "reach"))
             else:
                 found.append(row)
                 if refine is not None:
@@ -646,7 +651,9 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
                     row["fit"] = fitted
                     if fitted is not None:
                         response = fitted[1]
-                        row["_error"] = FIT_ERROR
+                        # FIT_ERROR was measured on a converged fit
+                        if fitted[0].result.converged:
+                            row["_error"] = FIT_ERROR
             res[k:k + n] -= response
             s0, s1 = max(0, k - n + 1), min(st.size, k + n)
             st[s0:s1], which[s0:s1], amp[s0:s1] = evaluate(res, bins, H, E, s0, s1)
@@ -658,7 +665,7 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
                     apart >= 0.5 * (row["wavelength_m"] + wavelengths[which[s0:s1]]))
                 j = int(np.argmax(np.where(near, st[s0:s1], -1.0)))
                 row["leftover_statistic"] = float(st[s0 + j]) if near[j] else 0.0
-                row["leftover_centre_m"] = float(x[a + s0 + j] + LEAD)
+                row["leftover_centre_m"] = float(x[a + s0 + j] + LEAD) if near[j] else None
         pos = np.concatenate([q[0] for q in first])
         return (found, pos, np.concatenate([q[1] for q in first]),
                 np.concatenate([q[2] for q in first]), H, E, merged)
@@ -690,7 +697,10 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
         the noise model at each speed bin (kilometres in proportion to the record's windows
         in the bin), detected as the scan detects (greedy, templates taken out, ``_same``):
         every detection down to the raw per-km maxima's would-be threshold, and at least
-        each km's highest peak."""
+        each km's highest peak. The side-lobe rule (``_same``) takes that would-be
+        threshold for the threshold, which is at least as high: the calibration merges a
+        little less than the scan, so the threshold errs high (fewer false alarms). Every
+        detection's leftover is taken as ``error``: the scan's for a converged fit."""
         H, E = filters(scale, sensor_var)
         share = np.bincount(np.concatenate([window_bins(a, b) for a, b in pieces]),
                             minlength=n_bins).astype(float)
@@ -765,9 +775,10 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
         if fitted is not None:
             row.update(_fitted_columns(fitted[0].result, fitted[0].shift))
     # after the fits moved the detections' centres
-    merged = [{"centre_m": row["centre_m"], "statistic": row["statistic"],
+    merged = [{"centre_m": row["centre_m"], "wavelength_m": row["wavelength_m"],
+               "statistic": row["statistic"], "within": where,
                "detection_centre_m": of["centre_m"], "share": row["statistic"] / of["statistic"]}
-              for row, of in merged]
+              for row, of, where in merged]
     t_fits = float(np.sum(timing))
     t_detect = time.perf_counter() - t0 - t_fits
     info = {"rate_hz": rate, "window_samples": n, "window_s": n / rate, "lead_m": LEAD,

@@ -86,6 +86,34 @@ def test_a_leftover_lifts_the_square_root_statistic_by_at_most_its_whitened_size
         assert sc._same(known, new, 110.0, 16.0) is merged, (stat, apart)
 
 
+def test_the_calibration_s_greedy_pass_merges_by_the_scan_s_rule():
+    """_greedy_heights on a white-noise-free record with two template-shaped peaks 60 samples
+    apart (within reach): LR 400 and a smaller one, which counts only past
+    (error x 20 + sqrt(floor))^2 — 36 with a fit's error (0.1), 81 with a template's (0.25)."""
+    n = 40
+    m = np.sin(np.arange(n) / 4.0) * np.hanning(n)
+    E = float(m @ m)  # white noise of unit variance: H = m
+
+    def heights(small, error):
+        y = np.zeros(400)
+        y[100:100 + n] += 20.0 / np.sqrt(E) * m
+        y[160:160 + n] += np.sqrt(small / E) * m
+
+        def local(r, s0, s1):
+            st, which, a = (np.asarray(q) for q in sc._statistic(
+                jnp.asarray(r), jnp.asarray(m[None]), jnp.asarray([E])))
+            return st[s0:s1], which[s0:s1], a[0, s0:s1] / E
+
+        st, which, amp = local(y, 0, y.size - n + 1)
+        return sc._greedy_heights(y, st, which, amp, m[None], 16.0, spacing=1.0, reach=100.0,
+                                  wavelengths=np.array([5.0]), local=local, error=error)
+
+    np.testing.assert_allclose(heights(30.0, 0.1), [400.0], rtol=1e-9)
+    np.testing.assert_allclose(heights(45.0, 0.1), [400.0, 45.0], rtol=1e-9)
+    np.testing.assert_allclose(heights(45.0, 0.25), [400.0], rtol=1e-9)
+    np.testing.assert_allclose(heights(90.0, 0.25), [400.0, 90.0], rtol=1e-9)
+
+
 def test_calibration_records_have_the_spectrum_s_covariance():
     """FFT synthesis from a one-sided PSD (a resonance at 2 Hz, white noise added): the lag
     covariances of 4000 records (one vmapped draw) against the spectrum's own
@@ -233,12 +261,27 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
     for r in rows:
         if all(abs(float(r["centre_m"]) - c) >= 5.0 for _, _, c in truth):
             assert float(r["statistic"]) < 2.0 * summary["threshold_likelihood_ratio"], r
-    # the peaks taken as a detection's leftovers name it by its fitted centre
-    centres = {d["centre_m"]: d["statistic"] for d in summary["detections"]}
+    # the peaks taken as a detection's leftovers: above the threshold, named by the
+    # detection's fitted centre, and within its reach only as far as the rule allows
+    dets = {d["centre_m"]: d for d in summary["detections"]}
+    thr = summary["threshold_likelihood_ratio"]
+    assert summary["merged_peaks"]
     for q in summary["merged_peaks"]:
-        of = min(centres, key=lambda c: abs(c - q["detection_centre_m"]))
-        assert of == pytest.approx(q["detection_centre_m"], abs=1e-6)
-        assert q["share"] == pytest.approx(q["statistic"] / centres[of], rel=1e-9)
+        of = dets[min(dets, key=lambda c: abs(c - q["detection_centre_m"]))]
+        assert of["centre_m"] == pytest.approx(q["detection_centre_m"], abs=1e-6)
+        assert q["statistic"] > thr
+        if q["within"] == "reach":
+            error = sc.FIT_ERROR if of["fit_converged"] else sc.TEMPLATE_ERROR
+            assert np.sqrt(q["statistic"]) <= error * np.sqrt(of["statistic"]) + np.sqrt(thr)
+        else:
+            # judged on the template grid; the fit has moved the detection's centre and
+            # wavelength since, by far less than this
+            assert abs(q["centre_m"] - of["centre_m"]) < q["wavelength_m"] + of["wavelength_m"]
+    for d in summary["detections"]:
+        assert d["leftover_statistic"] >= 0.0
+        if d["leftover_centre_m"] is not None:
+            assert 0.0 < abs(d["leftover_centre_m"] - d["centre_m"]) < summary["window_s"] * max(
+                summary["speed_range_m_s"])
     assert f"{len(rows)} settlement(s)" in capsys.readouterr().out
 
 
