@@ -140,8 +140,8 @@ TEMPLATE_ERROR = 0.25
 # the fit of its 8 mm / 8.3 m settlement left, 15.6 m past it where the rear bogie meets
 # it, lifted a noise peak from LR 12.3 (the same record synthesised without that
 # settlement) to 21.4, over the threshold (19.4): sqrt LR 3.51 -> 4.63, 0.062 of the
-# detection's (sqrt 328 = 18.1). A converged fit's; 0.1 for margin; near a detection of LR 1000 a peak then
-# needs ~57 to count (the settlements of 5-12 mm that bench_scan draws give 100-1300).
+# detection's (sqrt 328 = 18.1). A converged fit's; 0.1 for margin; near a detection of
+# LR 1000 a peak then needs ~57 to count (bench_scan's 5-12 mm settlements give 100-1300).
 FIT_ERROR = 0.1
 # A detection's fit window: from FIT_LEAD before its section until the rear wheelset is
 # FIT_TAIL past it, rounded up to whole FIT_QUANTUM samples (a few layouts, each compiled
@@ -368,6 +368,11 @@ def _statistic(y, H, E):
     return jnp.max(lr, axis=-2), jnp.argmax(lr, axis=-2), a
 
 
+def _at_place(apart, wavelength_a, wavelength_b):
+    """Whether two peaks ``apart`` m apart are at one place: within half their wavelengths."""
+    return apart < 0.5 * (wavelength_a + wavelength_b)
+
+
 def _same(known, new, reach, threshold):
     """Whether peak ``new`` is what detection ``known`` left: at its place (within half their
     wavelengths), or within a window's ``reach`` and under the threshold once the most that
@@ -375,7 +380,7 @@ def _same(known, new, reach, threshold):
     matched filter is linear in the record (sqrt LR, its positive part, subadditive), so what
     a detection leaves adds to the noise's peak in sqrt LR, by at most its whitened size."""
     apart = abs(known["centre_m"] - new["centre_m"])
-    return apart < 0.5 * (known["wavelength_m"] + new["wavelength_m"]) or (
+    return _at_place(apart, known["wavelength_m"], new["wavelength_m"]) or (
         apart < reach and math.sqrt(new["statistic"])
         <= known["_error"] * math.sqrt(known["statistic"]) + math.sqrt(threshold))
 
@@ -638,9 +643,9 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
             # detection, not another
             of = next((d for d in found if _same(d, row, reach, threshold)), None)
             if of is not None:
-                apart = abs(of["centre_m"] - row["centre_m"])
-                merged.append((row, of, "place" if apart < 0.5 * (
-                    of["wavelength_m"] + row["wavelength_m"]) else "reach"))
+                at = _at_place(abs(of["centre_m"] - row["centre_m"]), of["wavelength_m"],
+                               row["wavelength_m"])
+                merged.append((row, of, "place" if at else "reach"))
             else:
                 found.append(row)
                 if refine is not None:
@@ -661,8 +666,8 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
                 # the highest peak it left within reach, off its place (reported: how
                 # close to the side-lobe rule's bound its leftovers come)
                 apart = np.abs(x[a + s0:a + s1] + LEAD - row["centre_m"])
-                near = (apart < reach) & (
-                    apart >= 0.5 * (row["wavelength_m"] + wavelengths[which[s0:s1]]))
+                near = (apart < reach) & ~_at_place(apart, row["wavelength_m"],
+                                                    wavelengths[which[s0:s1]])
                 j = int(np.argmax(np.where(near, st[s0:s1], -1.0)))
                 row["leftover_statistic"] = float(st[s0 + j]) if near[j] else 0.0
                 row["leftover_centre_m"] = float(x[a + s0 + j] + LEAD) if near[j] else None
