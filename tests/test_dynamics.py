@@ -21,6 +21,17 @@ def test_vehicle_standing_on_the_track_does_not_move():
     assert float(jnp.max(jnp.abs(r.carbody_acc))) < 1e-6
 
 
+@pytest.mark.parametrize("contact", [jt.ExactContact(), jt.SmoothContact(1e-6)])
+def test_vehicle_standing_on_the_settled_track_does_not_move(contact):
+    """The same over a settlement the track has lost contact with: the modal static
+    state is the equilibrium of the equations of motion, contact set included."""
+    r = run(TRACK, VEHICLE, SETTLED, speed=1e-6, duration=0.05, contact=contact)
+    assert int(r.result) == 0
+    np.testing.assert_allclose(np.asarray(r.wheel_force), float(r.static_wheel_load), rtol=1e-7)
+    assert float(jnp.max(jnp.abs(r.carbody_acc))) < 1e-6
+    assert np.sum(np.asarray(r.subgrade_field[0]) == 0.0) > 10  # contact lost over the basin
+
+
 def test_undisturbed_track_keeps_the_static_load():
     """At 300 km/h on level track the wheel force stays at 66.2 kN but for the
     fastener-passing ripple (v / 0.625 m = 133 Hz, a few per cent)."""
