@@ -15,9 +15,11 @@ SETTLED = jt.CosineSettlement(0.010, 10.0, 70.0)
 
 def test_vehicle_standing_on_the_track_does_not_move():
     """From the modal static state, at (almost) zero speed nothing happens: no start transient."""
-    r = run(TRACK, VEHICLE, None, speed=1e-6, duration=0.1)
-    p0 = float(r.static_wheel_load)
-    np.testing.assert_allclose(np.asarray(r.wheel_force), p0, rtol=1e-7)
+    _assert_standing_still(run(TRACK, VEHICLE, None, speed=1e-6, duration=0.1))
+
+
+def _assert_standing_still(r):
+    np.testing.assert_allclose(np.asarray(r.wheel_force), float(r.static_wheel_load), rtol=1e-7)
     assert float(jnp.max(jnp.abs(r.carbody_acc))) < 1e-6
 
 
@@ -27,8 +29,7 @@ def test_vehicle_standing_on_the_settled_track_does_not_move(contact):
     state is the equilibrium of the equations of motion, contact set included."""
     r = run(TRACK, VEHICLE, SETTLED, speed=1e-6, duration=0.05, contact=contact)
     assert int(r.result) == 0
-    np.testing.assert_allclose(np.asarray(r.wheel_force), float(r.static_wheel_load), rtol=1e-7)
-    assert float(jnp.max(jnp.abs(r.carbody_acc))) < 1e-6
+    _assert_standing_still(r)
     assert np.sum(np.asarray(r.subgrade_field[0]) == 0.0) > 10  # contact lost over the basin
 
 
