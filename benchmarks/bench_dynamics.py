@@ -177,13 +177,12 @@ def kernels():
         return 0.5 * x + 1e-3 * (D @ f)
 
     def fwd_back_halves(x, H):
-        f = ms.synthesise(H[0], x)
+        f = ms.synthesise(H, x)
         f = 0.3 * f[0] + 0.1 * f[1]
-        return 0.5 * x + 1e-3 * ms.project(H[1], f)
+        return 0.5 * x + 1e-3 * ms.project(H, f)
 
     out["dense"] = per_step(fwd_back_dense, x2, dense)
-    out["halves"] = per_step(fwd_back_halves, x2,
-                             (jnp.asarray(ms.halves), jnp.asarray(ms.halves_t)))
+    out["halves"] = per_step(fwd_back_halves, x2, jnp.asarray(ms.halves))
     return out
 
 

@@ -251,8 +251,6 @@ class ModalTrack:
         self._base_norm = base_norm
         self._rail_halves = jnp.asarray(lay.rail.halves) * self.rail_norm
         self._base_halves = jnp.asarray(lay.base.halves) * base_norm
-        self._rail_halves_t = jnp.asarray(lay.rail.halves_t) * self.rail_norm
-        self._base_halves_t = jnp.asarray(lay.base.halves_t) * base_norm
         k_r = np.arange(1, self.nr + 1)
         k_b = np.arange(1, self.nb + 1)
         self.w2_r = track.rail_EI / track.rail_mass * (k_r * np.pi / L) ** 4
@@ -335,13 +333,13 @@ class ModalTrack:
         """(n_track,) modal accelerations from ``forces()`` and the wheel loads on the rail."""
         lay = self._lay
         qr, T, qb = self.split(X)
-        Ar = (self.grav_r - lay.rail.project(self._rail_halves_t, forces.fastener)
+        Ar = (self.grav_r - lay.rail.project(self._rail_halves, forces.fastener)
               + wheel_forces @ wheel_shapes - self.w2_r * qr)
         f1_slab = forces.fastener.reshape(self.n, self.n1)
         As = (self.grav_s + jnp.concatenate([f1_slab, forces.mortar], axis=1) @ self._slab_loads
               - self.w2_s * T)
         on_base = self._slabs_onto_base(forces.mortar)
-        Ab = (self.grav_b + lay.base.project(self._base_halves_t, on_base - forces.subgrade)
+        Ab = (self.grav_b + lay.base.project(self._base_halves, on_base - forces.subgrade)
               - self.w2_b * qb)
         return jnp.concatenate([Ar, As.ravel(), Ab])
 

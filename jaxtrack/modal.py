@@ -153,10 +153,16 @@ class MirroredSines(NamedTuple):
     the rail's two products alone). ``halves``
     holds the odd-k and the even-k rows at the first ``ceil(P/2)`` points (a
     zero row pads an odd ``n``).
+
+    Both products read the one stored ``halves``: the synthesis contracts its
+    mode axis (stacked displacement and velocity rows, YNNPACK), the projection
+    its point axis (one row: XLA's own matrix-vector product, reading the matrix
+    as stored). A transposed copy for the projection doubled the memory a step
+    reads: the rail's and the base's matrices, 460 kB, no longer stayed in a
+    core's 1 MB L2 cache, and the default step was 9 % slower.
     """
 
     halves: np.ndarray  # (2, ceil(n / 2), ceil(P / 2))
-    halves_t: np.ndarray  # (2, ceil(P / 2), ceil(n / 2)): the same, transposed and stored so
     n_modes: int
     n_points: int
 
@@ -170,12 +176,8 @@ class MirroredSines(NamedTuple):
         full = np.pad(full, ((0, n % 2), (0, 0)))
         h = -(-s.size // 2)
         halves = np.ascontiguousarray(np.stack([full[0::2, :h], full[1::2, :h]]))
-        # a batch of projections (vmap) is a matrix product; YNNPACK repacks a matrix
-        # read transposed on every step (3.5x slower), so each product has its own copy
-        halves_t = np.ascontiguousarray(np.swapaxes(halves, 1, 2))
-        for arr in (halves, halves_t):
-            arr.flags.writeable = False
-        return cls(halves, halves_t, int(n), int(s.size))
+        halves.flags.writeable = False
+        return cls(halves, int(n), int(s.size))
 
     def dense(self):
         """(n, P) the full shape matrix (numpy; for what runs outside the time loop)."""
@@ -198,16 +200,15 @@ class MirroredSines(NamedTuple):
         mirrored = (odd - even)[..., :self.n_points // 2]
         return jnp.concatenate([odd + even, mirrored[..., ::-1]], axis=-1)
 
-    def project(self, halves_t, f):
+    def project(self, halves, f):
         """(..., n) modal loads of point loads ``f`` (..., P): the transposed product;
-        ``halves_t`` is ``self.halves_t``, scaled (traced)."""
+        ``halves`` is ``self.halves``, scaled (traced)."""
         f = jnp.asarray(f)
-        h, m = halves_t.shape[1], self.n_points // 2
+        h, m = halves.shape[2], self.n_points // 2
         near = f[..., :h]
         far = f[..., ::-1][..., :m]
         far = jnp.concatenate([far, jnp.zeros(f.shape[:-1] + (h - m,), f.dtype)], axis=-1)
         parity = jnp.stack([near + far, near - far])  # (2, ..., h)
-        # (2, ..., n/2): a batched product with each matrix read as stored; the
-        # interleaving of odd and even modes is then elementwise
-        loads = jnp.moveaxis(jnp.einsum("p...h,phm->p...m", parity, halves_t), 0, -1)
+        # (2, ..., n/2), then the odd and even modes interleaved (elementwise)
+        loads = jnp.moveaxis(jnp.einsum("p...h,pmh->p...m", parity, halves), 0, -1)
         return loads.reshape(loads.shape[:-2] + (-1,))[..., :self.n_modes]

@@ -62,14 +62,14 @@ def test_mirrored_sines_are_the_sine_products(count, n):
     direct = np.sqrt(2.0) * np.sin(np.pi * np.arange(1, n + 1)[:, None] * s[None, :] / length)
     np.testing.assert_allclose(sines.dense(), direct, rtol=0, atol=1e-12)
     q, f = rng.standard_normal((3, n)), rng.standard_normal((2, count))
-    halves, halves_t = jnp.asarray(sines.halves), jnp.asarray(sines.halves_t)
+    halves = jnp.asarray(sines.halves)
     np.testing.assert_allclose(sines.synthesise(halves, q), q @ direct, rtol=0, atol=1e-11)
-    np.testing.assert_allclose(sines.project(halves_t, f), f @ direct.T, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(sines.project(halves, f), f @ direct.T, rtol=0, atol=1e-11)
     # under jit and vmap as in the plain call
     np.testing.assert_allclose(jax.jit(jax.vmap(sines.synthesise, (None, 0)))(halves, q),
                                sines.synthesise(halves, q), rtol=1e-14, atol=1e-14)
-    np.testing.assert_allclose(jax.jit(jax.vmap(sines.project, (None, 0)))(halves_t, f),
-                               sines.project(halves_t, f), rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(jax.jit(jax.vmap(sines.project, (None, 0)))(halves, f),
+                               sines.project(halves, f), rtol=1e-14, atol=1e-14)
 
 
 def test_mirrored_sines_refuse_asymmetric_points():
