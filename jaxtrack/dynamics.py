@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -288,8 +288,9 @@ def plan_run(track, vehicle, *, x0, speed, dt=DEFAULT_DT, duration=None, field_e
 def _run(scenario, X0, init_result, *, modes, dt, n_blocks, block, checkpoint):
     model = _Model(scenario, modes, dt)
     V0 = jnp.zeros_like(X0)
-    _, outs, flds = zhai_integrate(model.accel, model.fields, X0, V0, dt=dt, n_blocks=n_blocks,
-                                   block=block, checkpoint=checkpoint)
+    _, outs, flds = zhai_integrate(model.accel_at, model.fields, X0, V0, dt=dt,
+                                   n_blocks=n_blocks, block=block, checkpoint=checkpoint,
+                                   inputs=model.under_wheels)
     nt = n_blocks * block
     geo = scenario.track.geometry
     series = _unpack_series(outs, scenario.vehicle)
@@ -387,6 +388,12 @@ def _linearised(scenario, X0, *, modes):
     return -m[:, None] * KX, -m[:, None] * CV, m, m[:, None] * BR
 
 
+class _UnderWheels(NamedTuple):
+    x: jnp.ndarray  # (..., n_wheels) m, the wheelsets' positions
+    line: jnp.ndarray  # (..., n_wheels) m, the end line (the supports' straight line) there
+    irregularity: jnp.ndarray  # (..., n_wheels) m, the rail irregularity there
+
+
 class _Model:
     """The vehicle on the modal track: wheel-rail coupling, one step, the initial state.
 
@@ -436,16 +443,28 @@ class _Model:
     def irregularity_at(self, x):
         return jnp.zeros_like(x) if self.irregularity is None else self.irregularity(x)
 
+    def under_wheels(self, n):
+        """``_UnderWheels`` at step(s) ``n`` (any shape): what a step needs that the
+        state does not change. Evaluated a block of steps at a time (``zhai_integrate``'s
+        ``inputs``): a sampled irregularity's interpolation alone is a search and a few
+        gathers, which per step made an irregular run 8-10 % slower."""
+        xw = self.wheel_x(jnp.asarray(n)[..., None])
+        return _UnderWheels(xw, self.line(xw), self.irregularity_at(xw))
+
     def accel(self, X, V, n, extra=None):
-        """Accelerations and the step's output row; ``extra`` (n_wheels,) m adds to the
-        rail irregularity under the wheels (for the linearisation's input matrix)."""
+        """Accelerations and the output row of step ``n``; ``extra`` (n_wheels,) m adds to
+        the rail irregularity under the wheels (for the linearisation's input matrix)."""
+        return self.accel_at(X, V, self.under_wheels(n), extra)
+
+    def accel_at(self, X, V, wheels, extra=None):
+        """``accel`` at the step whose ``under_wheels`` are ``wheels``."""
         Xt, zv = self.split(X)
         Vt, vv = self.split(V)
         forces = self.tm.forces(Xt, Vt, self.z0, self.contact)
-        xw = self.wheel_x(n)
+        xw = wheels.x
         shapes = self.tm.rail_shapes_at(xw)
-        rail_w = shapes @ Xt[self.tm.rail] + self.line(xw)
-        delta = zv[self.wheel_dofs] - rail_w - self.irregularity_at(xw)
+        rail_w = shapes @ Xt[self.tm.rail] + wheels.line
+        delta = zv[self.wheel_dofs] - rail_w - wheels.irregularity
         if extra is not None:
             delta = delta - extra
         p = self.hertz.force(delta)

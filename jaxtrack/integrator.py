@@ -8,7 +8,11 @@ does exactly that without a branch. One acceleration evaluation per step.
 
 The loop carry is ``(X, V, A_prev)``. Small per-step outputs are stacked by
 the inner scan over ``block`` steps; larger "field" outputs are taken once per
-block by the outer scan, so the full state of every step is never kept.
+block by the outer scan, so the full state of every step is never kept. What
+the steps need that does not depend on the state (``inputs``: where the wheels
+are, the rail profile under them) is evaluated for a whole block at once and
+fed to the inner scan, one vectorised kernel per block instead of a few small
+ones per step.
 
 Reverse mode (``checkpoint``; forward runs are unaffected):
 
@@ -36,21 +40,24 @@ CHECKPOINTS = (None, "step", "nested")
 
 
 def zhai_integrate(accel, fields, X0, V0, *, dt, n_blocks, block, psi=0.5, phi=0.5,
-                   checkpoint="step", A_prev=None):
+                   checkpoint="step", A_prev=None, inputs=None):
     """Integrate ``n_blocks * block`` steps.
 
-    ``accel(X, V, n) -> (A, out)`` gives the accelerations at step ``n`` and a
-    pytree of per-step outputs; ``fields(X, V, n)`` gives the per-block outputs
-    at the first step of each block. Returns ``(final carry, outs, fields)``
-    with ``outs`` leaves of leading size ``n_blocks * block``. ``A_prev``
-    continues an earlier run from its final carry's accelerations (default: a
-    first step, A_{-1} = A_0).
+    ``accel(X, V, u) -> (A, out)`` gives the accelerations at a step and a
+    pytree of per-step outputs; ``u`` is the step's slice of ``inputs(n)``,
+    a pytree with the leading shape of the integer step numbers ``n`` (by
+    default the step number itself). ``fields(X, V, n)`` gives the per-block
+    outputs at the first step ``n`` of each block. Returns ``(final carry,
+    outs, fields)`` with ``outs`` leaves of leading size ``n_blocks * block``.
+    ``A_prev`` continues an earlier run from its final carry's accelerations
+    (default: a first step, A_{-1} = A_0).
     """
-    A0 = accel(X0, V0, 0)[0] if A_prev is None else A_prev
+    inputs = _step_number if inputs is None else inputs
+    A0 = accel(X0, V0, inputs(jnp.asarray(0)))[0] if A_prev is None else A_prev
 
-    def step(carry, n):
+    def step(carry, u):
         X, V, A_prev = carry
-        A, out = accel(X, V, n)
+        A, out = accel(X, V, u)
         X_next = X + dt * V + dt * dt * ((0.5 + psi) * A - psi * A_prev)
         V_next = V + dt * ((1.0 + phi) * A - phi * A_prev)
         return (X_next, V_next, A), out
@@ -69,12 +76,16 @@ def zhai_integrate(accel, fields, X0, V0, *, dt, n_blocks, block, psi=0.5, phi=0
         X, V, _ = carry
         first = b * block
         f = fields(X, V, first)
-        carry, outs = run_block(carry, first + jnp.arange(block))
+        carry, outs = run_block(carry, inputs(first + jnp.arange(block)))
         return carry, (outs, f)
 
     carry, (outs, flds) = jax.lax.scan(outer, (X0, V0, A0), jnp.arange(n_blocks))
     outs = jax.tree_util.tree_map(lambda a: a.reshape((n_blocks * block,) + a.shape[2:]), outs)
     return carry, outs, flds
+
+
+def _step_number(n):
+    return n
 
 
 def zhai_spectral_radius(omega_dt, zeta, psi=0.5, phi=0.5):

@@ -364,9 +364,9 @@ def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, sav
         X = X.at[:nt].set(S_new + track[0])
         V = V.at[:nt].set(track[1])
         A = A.at[:nt].set(track[2])
-        (X, V, A), outs, _ = zhai_integrate(model.accel, lambda *_: {}, X, V, dt=dt,
+        (X, V, A), outs, _ = zhai_integrate(model.accel_at, lambda *_: {}, X, V, dt=dt,
                                             n_blocks=hop_steps // save_every, block=save_every,
-                                            checkpoint=None, A_prev=A)
+                                            checkpoint=None, A_prev=A, inputs=model.under_wheels)
         rows = outs[::save_every]
         rows = rows.at[:, wheel_cols].add(offset)  # wheel positions in line coordinates
         return (X, V, A, S_new), (rows, result)
