@@ -2,6 +2,7 @@
 
 import jax
 import jax.numpy as jnp
+import jax.test_util
 import numpy as np
 import pytest
 
@@ -70,6 +71,37 @@ def test_mirrored_sines_are_the_sine_products(count, n):
                                sines.synthesise(halves, q), rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(jax.jit(jax.vmap(sines.project, (None, 0)))(halves, f),
                                sines.project(halves, f), rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("rows", [(), (2,), (3, 2)], ids=["vector", "2 rows", "3x2 rows"])
+def test_mirrored_sines_derivatives_are_the_dense_products(rows):
+    """The synthesis has its own JVP (a row at a time, for reverse mode's sake): forward
+    and reverse mode, in the amplitudes and in the (scaled) matrix, equal the dense
+    product's, which is linear in each; and central differences agree."""
+    rng = np.random.default_rng(7)
+    length, count, n = 150.0, 9, 7
+    s = _symmetric_points(rng, count, length)
+    sines = MirroredSines.at(s, length, n)
+    direct = jnp.asarray(sines.dense())
+    q, dq = (jnp.asarray(rng.standard_normal(rows + (n,))) for _ in range(2))
+
+    def ours(scale, q):
+        return sines.synthesise(scale * jnp.asarray(sines.halves), q)
+
+    def dense(scale, q):
+        return q @ (scale * direct)
+
+    args, tangents = (1.3, q), (0.4, dq)
+    for f in (ours, dense):
+        assert f(*args).shape == rows + (count,)
+    out, d_out = jax.jvp(ours, args, tangents)
+    ref, d_ref = jax.jvp(dense, args, tangents)
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d_out, d_ref, rtol=0, atol=1e-12)
+    ct = jnp.asarray(rng.standard_normal(rows + (count,)))
+    for got, want in zip(jax.vjp(ours, *args)[1](ct), jax.vjp(dense, *args)[1](ct)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
+    jax.test_util.check_grads(ours, args, order=2, modes=("fwd", "rev"), eps=1e-4)
 
 
 def test_mirrored_sines_refuse_asymmetric_points():
