@@ -2,11 +2,15 @@
 measured in one run: against the same code at an earlier commit (the baseline), and
 against the same modal + Zhai algorithm in plain numpy.
 
-    python benchmarks/bench_dynamics.py [--numpy-steps 2000] [--baseline REV] [--kernels]
+    python benchmarks/bench_dynamics.py [--numpy-steps 2000] [--baseline REV] [--pairs 3]
+                                        [--kernels]
 
 The baseline is the package as it was at ``--baseline`` (default: the commit before
 the step was sped up), exported with ``git archive`` into a temporary directory and
-timed in its own process, the same way; ``--baseline ''`` skips it. The numpy
+timed in its own process, the same way; ``--baseline ''`` skips it. This shared
+machine's speed drifts by +-20 % over minutes, so the two are timed in ``--pairs``
+alternating pairs of processes: the ratio printed is of each one's best run, with
+the range of the pairs' own ratios beside it. The numpy
 baseline reuses the model's assembled matrices (same modes, same spring laws, same
 integrator) and loops over steps in Python; it is timed over --numpy-steps steps and
 compared per step. Also prints peak memory. XLA's CPU runtime is sensitive to
@@ -191,6 +195,8 @@ def main():
     ap.add_argument("--numpy-steps", type=int, default=2000)
     ap.add_argument("--baseline", default=BASELINE,
                     help="git revision to compare with ('' skips it; default %(default)s)")
+    ap.add_argument("--pairs", type=int, default=3,
+                    help="alternating (this tree, baseline) process pairs (default %(default)s)")
     ap.add_argument("--kernels", action="store_true", help="time the step's kernels alone")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -215,22 +221,33 @@ def main():
     for label, flags in (("XLA default threading", os.environ.get("XLA_FLAGS", "")),
                          ("Eigen single-threaded", FLAGS)):
         env = dict(os.environ, XLA_FLAGS=flags)
-        out = subprocess.run([sys.executable, __file__, "--child", "--numpy-steps",
-                              str(args.numpy_steps)], env=env, capture_output=True, text=True,
-                             check=True).stdout.strip().splitlines()[-1]
-        r = json.loads(out)
-        per_step = r["fwd"] / r["steps"]
+        runs, bases = [], []
+        for k in range(max(args.pairs, 1)):
+            # numpy (slow) once; the later processes time the compiled run only
+            steps = args.numpy_steps if k == 0 else 0
+            out = subprocess.run([sys.executable, __file__, "--child", "--numpy-steps",
+                                  str(steps)], env=env, capture_output=True, text=True,
+                                 check=True).stdout.strip().splitlines()[-1]
+            runs.append(json.loads(out))
+            if args.baseline:
+                bases.append(run_at(args.baseline, __file__, ["--child", "--numpy-steps", "0"],
+                                    env))
+        r = dict(runs[0], fwd=min(x["fwd"] for x in runs))
+        per_step = runs[0]["fwd"] / r["steps"]  # numpy was timed in that process
         print(f"[{label}]")
         if args.baseline:
-            b = run_at(args.baseline, __file__, ["--child", "--numpy-steps", "0"], env)
-            if b is None:
+            if bases[0] is None:
                 print(f"  baseline {args.baseline}: not available (needs this git checkout)")
             else:
+                b = bases[0]
+                best = min(x["fwd"] for x in bases)
+                pairs = [x["fwd"] / y["fwd"] for x, y in zip(bases, runs)]
                 diff = max(abs(x - y) for row_a, row_b in zip(b["wheel_force"], r["wheel_force"])
                            for x, y in zip(row_a, row_b))
-                print(f"  baseline {args.baseline}: forward {b['fwd']:8.3f} s, compile "
-                      f"{b['compile']:.2f} s; this tree is {b['fwd'] / r['fwd']:.2f}x faster "
-                      f"(wheel forces agree to {diff:.1e} N)")
+                print(f"  baseline {args.baseline}: forward {best:8.3f} s, compile "
+                      f"{b['compile']:.2f} s; this tree is {best / r['fwd']:.2f}x faster "
+                      f"(best of each; {len(pairs)} alternating pairs {min(pairs):.2f}-"
+                      f"{max(pairs):.2f}x; wheel forces agree to {diff:.1e} N)")
         print(f"  compile                 {r['compile']:8.2f} s")
         print(f"  forward, {r['steps']} steps    {r['fwd']:8.3f} s   ({r['steps'] / r['fwd']:,.0f} steps/s)")
         print(f"  simulate() end to end   {r['end_to_end']:8.3f} s   (+ initial state and dt check)")
