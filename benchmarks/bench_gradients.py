@@ -46,20 +46,18 @@ def child(mode):
     else:  # jacfwd over all 5
         fn = jax.jit(jax.jacfwd(metric))
 
-    def timed(f):
+    def once(f):
+        t0 = time.perf_counter()
         f(p0).block_until_ready()
-        best = float("inf")
-        for _ in range(2):
-            t0 = time.perf_counter()
-            f(p0).block_until_ready()
-            best = min(best, time.perf_counter() - t0)
-        return best
+        return time.perf_counter() - t0
 
     t0 = time.perf_counter()
     mem = fn.lower(p0).compile().memory_analysis()
     compile_s = time.perf_counter() - t0
-    t_fwd = timed(fwd)
-    t_fn = timed(fn)
+    once(fwd), once(fn)
+    # alternating, best of each: this shared machine's speed drifts over minutes
+    rounds = [(once(fwd), once(fn)) for _ in range(3)]
+    t_fwd, t_fn = (min(r[i] for r in rounds) for i in (0, 1))
     print(json.dumps(dict(mode=mode, fwd=t_fwd, t=t_fn, compile=compile_s,
                           temp=None if mem is None else mem.temp_size_in_bytes,
                           rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
