@@ -215,6 +215,9 @@ class MirroredSines(NamedTuple):
         return loads.reshape(loads.shape[:-2] + (-1,))[..., :self.n_modes]
 
 
+_ROWS_APART = 4  # the step synthesises 2 (displacement, velocity)
+
+
 @jax.custom_jvp
 def _halves_product(parity, halves):
     """(2, ..., h) = (2, ..., n/2) x (2, n/2, h): the synthesis's product.
@@ -222,12 +225,14 @@ def _halves_product(parity, halves):
     Its own JVP only so that reverse mode reads ``halves`` as stored. Stacked
     rows (displacement and velocity) make the product one matrix product; its
     transpose contracts the matrix's minor axis with several rows, which
-    YNNPACK does by repacking the matrix on every step (the base's took more
-    than half of a backward step's time in a profile). The tangent is taken a
-    row at a time instead, so that its transpose is one-row products, which
-    XLA's matrix-vector kernel does reading the matrix as stored: the gradient
-    benchmark's ``grad`` 11 % faster (in-process A/B); forward mode (``jacfwd``)
-    and the plain call unchanged.
+    YNNPACK does by repacking the matrix on every step (the base's was the
+    largest kernel of a backward step in a profile, the rail's the next). The
+    tangent is taken a row at a time instead, so that its transpose is one-row
+    products, which XLA's matrix-vector kernel does reading the matrix as
+    stored: the gradient benchmark's ``grad`` 11 % faster (in-process A/B);
+    forward mode (``jacfwd``) and the plain call unchanged. Beyond
+    ``_ROWS_APART`` rows the tangent is the one product again (a loop of many
+    small products would only lengthen the program).
     """
     return jnp.einsum("p...m,pmh->p...h", parity, halves)
 
@@ -239,8 +244,11 @@ def _halves_product_jvp(primals, tangents):
     d_out = jnp.zeros_like(out)
     if not isinstance(d_parity, jax.custom_derivatives.SymbolicZero):
         rows = d_parity.reshape((2, -1, parity.shape[-1]))
-        d_out = jnp.stack([jnp.einsum("pm,pmh->ph", rows[:, r], halves)
-                           for r in range(rows.shape[1])], axis=1).reshape(out.shape)
+        if rows.shape[1] > _ROWS_APART:
+            d_out = jnp.einsum("p...m,pmh->p...h", d_parity, halves)
+        else:
+            d_out = jnp.stack([jnp.einsum("pm,pmh->ph", rows[:, r], halves)
+                               for r in range(rows.shape[1])], axis=1).reshape(out.shape)
     # the matrix's own tangent (its mass normalisation, when a mass is differentiated);
     # a symbolic zero otherwise, so that no product with zeros runs in every step
     if not isinstance(d_halves, jax.custom_derivatives.SymbolicZero):

@@ -77,7 +77,8 @@ def test_mirrored_sines_are_the_sine_products(count, n):
 def test_mirrored_sines_derivatives_are_the_dense_products(rows):
     """The synthesis has its own JVP (a row at a time, for reverse mode's sake): forward
     and reverse mode, in the amplitudes and in the (scaled) matrix, equal the dense
-    product's, which is linear in each; and central differences agree."""
+    product's, which is linear in each; and central differences agree. 3 x 2 rows are
+    more than ``modal._ROWS_APART``: the tangent is the one product there."""
     rng = np.random.default_rng(7)
     length, count, n = 150.0, 9, 7
     s = _symmetric_points(rng, count, length)
