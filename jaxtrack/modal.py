@@ -234,26 +234,32 @@ def _halves_product(parity, halves):
     ``_ROWS_APART`` rows the tangent is the one product again (a loop of many
     small products would only lengthen the program).
     """
+    return _product(parity, halves)
+
+
+def _product(parity, halves):
     return jnp.einsum("p...m,pmh->p...h", parity, halves)
 
 
 def _halves_product_jvp(primals, tangents):
     parity, halves = primals
     d_parity, d_halves = tangents
-    out = _halves_product(parity, halves)
-    d_out = jnp.zeros_like(out)
+    terms = []
     if not isinstance(d_parity, jax.custom_derivatives.SymbolicZero):
         rows = d_parity.reshape((2, -1, parity.shape[-1]))
         if rows.shape[1] > _ROWS_APART:
-            d_out = jnp.einsum("p...m,pmh->p...h", d_parity, halves)
+            terms.append(_product(d_parity, halves))
         else:
-            d_out = jnp.stack([jnp.einsum("pm,pmh->ph", rows[:, r], halves)
-                               for r in range(rows.shape[1])], axis=1).reshape(out.shape)
+            terms.append(jnp.stack([_product(rows[:, r], halves) for r in range(rows.shape[1])],
+                                   axis=1).reshape(d_parity.shape[:-1] + halves.shape[-1:]))
     # the matrix's own tangent (its mass normalisation, when a mass is differentiated);
     # a symbolic zero otherwise, so that no product with zeros runs in every step
     if not isinstance(d_halves, jax.custom_derivatives.SymbolicZero):
-        d_out = d_out + jnp.einsum("p...m,pmh->p...h", parity, d_halves)
-    return out, d_out
+        terms.append(_product(parity, d_halves))
+    out = _product(parity, halves)
+    if not terms:
+        return out, jnp.zeros_like(out)
+    return out, terms[0] if len(terms) == 1 else terms[0] + terms[1]
 
 
 _halves_product.defjvp(_halves_product_jvp, symbolic_zeros=True)
