@@ -381,11 +381,10 @@ def _linearised(scenario, X0, *, modes):
     model = _Model(scenario, modes, DEFAULT_DT)
     V0 = jnp.zeros_like(X0)
     m = model.mass_vector()
+    KX = jax.jacfwd(lambda X: model.accel(X, V0, 0)[0])(X0)
+    CV = jax.jacfwd(lambda V: model.accel(X0, V, 0)[0])(V0)
     r0 = jnp.zeros(scenario.vehicle.n_wheels)
-    # one forward-mode pass over all three inputs: one trace of the step, not three (this
-    # trace is much of the time-step check's cost in a fresh process)
-    KX, CV, BR = jax.jacfwd(lambda X, V, r: model.accel(X, V, 0, r)[0],
-                            argnums=(0, 1, 2))(X0, V0, r0)
+    BR = jax.jacfwd(lambda r: model.accel(X0, V0, 0, r)[0])(r0)
     return -m[:, None] * KX, -m[:, None] * CV, m, m[:, None] * BR
 
 
