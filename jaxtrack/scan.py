@@ -159,7 +159,9 @@ FIT_MAX_REJECTIONS = 3
 # A single cosine's GLS stage starts from the lowest of profiles.BASIN_SCALES x
 # BASIN_OFFSETS around the least-squares optimum, so that stage only supplies the grid's
 # centre and the first noise levels: it stops after this many LM steps (each a Jacobian,
-# 3-4 s at the paper's resolution)
+# 3-4 s at the paper's resolution). So does the free form's, whose GLS stage starts where
+# it stopped: run to convergence it had taken 16 steps of ~3 s (29 nodes, coarse preset)
+# for changes in the fourth digit of the loss, which the GLS objective weighs differently
 FIT_LS_STEPS = 4
 # The least share of a window's mean noise variance that the sensor's white noise must hold.
 # The irregularity's response has a smooth covariance whose eigenvalues fall to round-off, so
@@ -874,7 +876,7 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
             min(max(row["amplitude_mm"] * 1e-3, 1e-4), 0.05), wave, centre - shift)(
             jnp.asarray(prof.nodes)))
         result = fit(exp, prof, start=start, noise=noise, ftol=FIT_FTOL,
-                     max_rejections=FIT_MAX_REJECTIONS, progress=None)
+                     max_rejections=FIT_MAX_REJECTIONS, max_iter=FIT_LS_STEPS, progress=None)
         return DetectionFit(result, first, shift)
     prof = CosineProfile(exp.coverage, count=count)
     start = None
