@@ -18,21 +18,6 @@ jax.config.update("jax_enable_x64", True)
 os.environ["JAXTRACK_CACHE_DIR"] = "off"
 
 
-# Whole files go to the workers heaviest first (the longest-processing-time rule), so the two
-# finish together: xdist's default order, by number of tests per file, had started the
-# notebooks and the scans late and left one worker idle for the last 225 s of a 1540 s run.
-# Seconds per file on 2 cores (2026-12-21); a file not listed runs after these, in its order.
-_SECONDS = {"test_scan.py": 460, "test_notebooks.py": 419, "test_inverse.py": 349,
-            "test_gradients.py": 289, "test_scenario.py": 278, "test_sweep.py": 179,
-            "test_cli.py": 169, "test_noise.py": 164, "test_line.py": 120,
-            "test_dynamics.py": 104, "test_static_grad.py": 72, "test_failures.py": 51,
-            "test_ride.py": 51, "test_modal_vehicle.py": 40}
-
-
-def pytest_collection_modifyitems(items):
-    items.sort(key=lambda item: -_SECONDS.get(item.path.name, 0))
-
-
 # XLA's CPU compiler (jaxlib 0.10) has crashed an xdist worker with a segfault inside
 # `backend_compile_and_load` in about one full run in three, each time in a different test and
 # never when that test was rerun alone. The loadfile scheduler already puts the unfinished rest of
