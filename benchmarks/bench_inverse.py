@@ -127,7 +127,7 @@ def main():
           f"batch {t_batch / P.shape[0]:.3f} s/start: ratio {t_batch / P.shape[0] / t_loop:.2f} "
           f"(batch compile {t_compile_b:.1f} s)")
 
-    data, key = (exp._data(),), inverse._Static(profile)
+    data, key = (exp._data(),), inverse._profile_arg(profile)
     _, t_compile_j = _timed(lambda th: inverse._jacobian(th, data, profile=key), theta)
     _, t_jac = _timed(lambda th: inverse._jacobian(th, data, profile=key), theta)
     print(f"Jacobian ({profile.n_params} forward-mode columns) {t_jac:.3f} s = "

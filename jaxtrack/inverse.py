@@ -238,11 +238,15 @@ class Experiment:
         f = functools.partial(jnp.asarray, dtype=float)
         measured = f(self.measured)
         # the power's own check (nothing to fit) is fit's, not the forward model's
+        # the static fields key the compiled programs: a run's length as whole steps (a
+        # window's last elapsed time differs from another's by round-off, which would
+        # compile the fit again for every window), the rate only where a band-pass uses it
+        steps = math.ceil(self.duration / self.dt - 1e-9)
         return _Pass(self.track, self.vehicle, self.contact, self.irregularity, f(self.speed),
                      f(self.x0), f(self.acceleration), f(self.jerk), f(self.sensor_offset),
                      f(self.record.elapsed), measured, jnp.mean(measured**2),
-                     modes=self.modes, dt=self.dt, duration=self.duration, band=self.band,
-                     rate=self._rate)
+                     modes=self.modes, dt=self.dt, duration=steps * self.dt, band=self.band,
+                     rate=1.0 if self.band is None else self._rate)
 
     @property
     def _rate(self) -> float:
@@ -351,7 +355,7 @@ def _loss(p, passes, profile):
     return data / len(passes) + profile.penalty(p)
 
 
-@functools.partial(jax.jit, static_argnames=("profile",))
+@jax.jit
 def _grid_losses(P, passes, profile):
     """Losses (n,) of the multi-start points ``P`` (n, n_params), one vmap batch, each at
     its best settlement scale, and those scales (n,).
@@ -363,7 +367,7 @@ def _grid_losses(P, passes, profile):
     amplitude per shape ranks the shapes as well as several. Profiles without
     ``scaled`` are judged as given (c = 1).
     """
-    profile = profile.value
+    profile = _unwrap(profile)
     can_scale = hasattr(profile, "scaled")
 
     def one(p):
@@ -383,8 +387,9 @@ _SCALES = (0.1, 10.0)  # the multi-start's settlement scales: a tenth to ten tim
 
 
 class _Static:
-    """A profile as a static jit argument: by value if it hashes (the frozen dataclasses
-    do), else by identity (a user's unhashable profile then compiles once per object)."""
+    """A profile that is not a registered pytree, as a jitted function's argument: a pytree
+    node with no leaves, the profile itself its static part, so it compiles once per
+    distinct value (hashable profiles, compared by value) or per object (unhashable ones)."""
 
     def __init__(self, value):
         self.value = value
@@ -401,6 +406,22 @@ class _Static:
         if not isinstance(other, _Static) or self._by_value != other._by_value:
             return False
         return self.value == other.value if self._by_value else self.value is other.value
+
+
+jax.tree_util.register_pytree_node(_Static, lambda s: ((), s), lambda s, _: s)
+
+
+def _profile_arg(profile):
+    """``profile`` as the jitted pieces take it. A registered pytree (``CosineProfile``) goes
+    as it is: its window is a leaf, so a fit over another window of the same length reuses
+    the programs (a scan compiles its fit once, not once per detection: each new program
+    also keeps ~1 000 memory mappings of compiled code for the life of the process, and a
+    long scan once ran into the kernel's vm.max_map_count). Any other is static."""
+    return profile if getattr(type(profile), "_jaxtrack_pytree", False) else _Static(profile)
+
+
+def _unwrap(profile):
+    return profile.value if isinstance(profile, _Static) else profile
 
 
 @dataclasses.dataclass(frozen=True)
@@ -565,7 +586,7 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
     residuals = [np.asarray(p_) - np.asarray(m_) for p_, m_ in
                  zip(_passes(white.predicted), _passes(white.measured))]
     measured = tuple(e.measured for e in passes)
-    data, key = tuple(e._data() for e in passes), _Static(profile)
+    data, key = tuple(e._data() for e in passes), _profile_arg(profile)
     history, lm = list(white.history), None
     for k in range(gls_rounds):
         models = [m.estimate(r) for m, r in zip(models, residuals)]
@@ -622,9 +643,13 @@ def _best_start(theta, gls_starts, profile, data, key, weigh, kappa, say):
             Theta.append(np.asarray(profile.to_unconstrained(q)))
         except ValueError:  # outside the profile's bounds
             continue
+    inside = len(Theta) - 1
+    # one batch size whatever the bounds leave: padded with the optimum itself (argmin takes
+    # the first of equal values), so every detection of a scan runs the same program
+    Theta += [Theta[0]] * (len(P) - inside)
     phis = _objectives(np.stack(Theta), data, key, weigh, kappa)
     best = int(np.argmin(phis))
-    say(f"GLS starts: {len(Theta) - 1} of {len(P)} within bounds; objective "
+    say(f"GLS starts: {inside} of {len(P)} within bounds; objective "
         f"{phis[0]:.6g} at the least-squares optimum, {phis[best]:.6g} at the lowest")
     if best == 0:
         return None
@@ -640,7 +665,7 @@ def _prior_weight(passes, variances):
                           for e, v in zip(passes, variances)]))
 
 
-@functools.partial(jax.jit, static_argnames=("profile",))
+@jax.jit
 def _jacobian(theta, passes, *, profile):
     """Everything a Gauss-Newton step needs at ``theta`` (unconstrained), in one program
     per layout and profile: each pass's residual (n_i,) m/s^2 and its Jacobian
@@ -648,7 +673,7 @@ def _jacobian(theta, passes, *, profile):
     penalty's value, gradient and Hessian. The weighting (white or whitened by a
     noise model) is applied outside, so the least-squares and GLS stages and the
     covariance share this one compiled program."""
-    profile = profile.value
+    profile = _unwrap(profile)
 
     def residuals(th):
         s = profile.settlement(profile.to_physical(th))
@@ -726,7 +751,7 @@ def _levenberg_marquardt(theta, passes, key, *, weigh, kappa, max_steps, gtol, f
     within a standard deviation (None: never). ``at_theta``: ``_jacobian``'s output at
     ``theta`` if known (an earlier stage ended there: its ``_LMResult.at_theta``), which
     saves one evaluation."""
-    profile = key.value
+    profile = _unwrap(key)
 
     def evaluate(th, known=None):
         r, J, pen, g_pen, H_pen = (_jacobian(jnp.asarray(th), passes, profile=key)
@@ -810,11 +835,11 @@ def _objectives(Theta, passes, key, weigh, kappa):
     return np.where(np.isfinite(phis), phis, np.inf)
 
 
-@functools.partial(jax.jit, static_argnames=("profile",))
+@jax.jit
 def _trial_residuals(Theta, passes, *, profile):
     """Each pass's residual (k, n_i) at the points ``Theta`` (k, n_params; unconstrained)
     and the penalty there (k,): one vmapped batch of plain runs."""
-    profile = profile.value
+    profile = _unwrap(profile)
 
     def one(th):
         p = profile.to_physical(th)
@@ -834,14 +859,14 @@ def _gls_solver(passes, profile, lm_steps):
     inverse standard deviations along them).
     """
     data = tuple(e._data() for e in _passes(passes))
-    key = _Static(profile)
+    key = _profile_arg(profile)
     return lambda theta, measured, Ut, inv_sd, kappa: _gls_solve(
         theta, data, measured, Ut, inv_sd, kappa, profile=key, lm_steps=lm_steps)
 
 
-@functools.partial(jax.jit, static_argnames=("profile", "lm_steps"))
+@functools.partial(jax.jit, static_argnames=("lm_steps",))
 def _gls_solve(theta, passes, measured, Ut, inv_sd, kappa, *, profile, lm_steps):
-    profile = profile.value
+    profile = _unwrap(profile)
 
     def residual(th):
         s = profile.settlement(profile.to_physical(th))
@@ -928,7 +953,7 @@ def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam
     check_range("adam_steps", adam_steps, 0)
     for e in passes:
         e.reference_power  # noqa: B018 (raises if there is nothing to fit)
-    data, key = tuple(e._data() for e in passes), _Static(profile)
+    data, key = tuple(e._data() for e in passes), _profile_arg(profile)
 
     if start is None:
         P = np.asarray(profile.grid() if grid is None else grid, float)
@@ -1039,7 +1064,7 @@ def _log(history, say, it, phase, value, gmax, profile, theta):
         f"{profile.describe(profile.to_physical(theta))}")
 
 
-@functools.partial(jax.jit, static_argnames=("profile", "adam_lr"))
+@functools.partial(jax.jit, static_argnames=("adam_lr",))
 def _step(theta, state, in_adam, passes, *, profile, adam_lr):
     """One step of either phase: Adam (warm-up) or L-BFGS with a zoom line search.
 
@@ -1048,7 +1073,7 @@ def _step(theta, state, in_adam, passes, *, profile, adam_lr):
     plus whatever extra points the line search tries. Compiled once per layout
     and profile (the passes are arguments).
     """
-    profile = profile.value
+    profile = _unwrap(profile)
 
     def loss_theta(th):
         return _loss(profile.to_physical(th), passes, profile)

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._pytree import check_range
+from ._pytree import check_range, pytree_dataclass, static
 from ._types import ArrayLike, RealArrayLike, RealScalarLike
 from .settlement import AbstractSettlement, CosineSettlement, FreeFormSettlement, SettlementSum
 
@@ -76,7 +76,10 @@ def _logit(u):
 
 
 def _check_window(window):
-    lo, hi = (float(v) for v in window)
+    lo, hi = window
+    if isinstance(lo, jax.core.Tracer) or isinstance(hi, jax.core.Tracer):
+        return lo, hi  # a traced window was checked when its profile was built
+    lo, hi = float(lo), float(hi)
     if not (np.isfinite(lo) and np.isfinite(hi)) or hi <= lo:
         raise ValueError(f"window must be [lo, hi] m with hi > lo; got {window!r}")
     return lo, hi
@@ -130,25 +133,28 @@ class AbstractProfile(abc.ABC):
     def describe(self, p: RealArrayLike) -> str: ...
 
 
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
 class CosineProfile(AbstractProfile):
-    """A sum of ``count`` cosine settlements (Eq. 19), each inside ``window``."""
+    """A sum of ``count`` cosine settlements (Eq. 19), each inside ``window``.
+
+    A pytree: ``window`` is its leaf, so fits over windows of the same length share
+    one compiled program per layout (every detection of a scan); the rest is static.
+    """
 
     window: tuple
     """(lo, hi) m: every cosine's section lies inside."""
-    count: int = 1
+    count: int = static(1)
     """Cosines summed."""
-    wavelength_range: tuple = DEFAULT_WAVELENGTH_RANGE
+    wavelength_range: tuple = static(DEFAULT_WAVELENGTH_RANGE)
     """(shortest, longest) m allowed."""
-    amplitude_scale: float = AMPLITUDE_SCALE
+    amplitude_scale: float = static(AMPLITUDE_SCALE)
     """m, an amplitude's unit in the optimiser."""
 
     def __post_init__(self):
         lo, hi = _check_window(self.window)
         check_range("count", self.count, 1)
         wl, wh = (float(v) for v in self.wavelength_range)
-        # plain tuples of floats: a profile is a static argument of the compiled fit,
-        # hashed and compared by value
+        # plain tuples of floats: the static fields are hashed and compared by value
         object.__setattr__(self, "window", (lo, hi))
         object.__setattr__(self, "wavelength_range", (wl, wh))
         check_range("wavelength_range[0]", wl, 0.0, lo_open=True, unit="m")
@@ -179,6 +185,8 @@ class CosineProfile(AbstractProfile):
         """The wavelength range actually allowed: capped at the window length."""
         lo, hi = _check_window(self.window)
         wl, wh = (float(v) for v in self.wavelength_range)
+        if isinstance(lo, jax.core.Tracer) or isinstance(hi, jax.core.Tracer):
+            return wl, jnp.minimum(wh, hi - lo)
         return wl, min(wh, hi - lo)
 
     def to_physical(self, theta: Float[ArrayLike, " n_params"]) -> Float[Array, " n_params"]:

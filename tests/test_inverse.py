@@ -481,7 +481,7 @@ def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
 
     P = jnp.asarray([[0.008, 8.0, 37.0], [0.004, 9.0, 38.0], [0.012, 7.0, 36.0]])
     d = exp._data()
-    losses, scales = inverse._grid_losses(P, (d,), profile=inverse._Static(profile))
+    losses, scales = inverse._grid_losses(P, (d,), profile=inverse._profile_arg(profile))
     y = np.asarray(exp.measured)
     for p, loss, c in zip(P, np.asarray(losses), np.asarray(scales)):
         m = np.asarray(inverse._predict(d, profile.settlement(p)))
@@ -536,28 +536,39 @@ def test_basin_starts_scale_the_amplitude_and_move_the_centre_around_one_cosine(
         CosineProfile(window=(30.0, 50.0), count=2).basin_starts(np.tile(p, 2))
 
 
+def _map_count():
+    with open("/proc/self/maps") as fh:
+        return sum(1 for _ in fh)
+
+
 def test_a_second_record_with_the_same_layout_reuses_the_compiled_fit():
-    """Records are arguments of the fit's compiled pieces, not constants in them: a second
-    record of the same layout (another settlement, another noise draw, another speed)
-    compiles nothing new, and its fit is its own."""
+    """Records and fit windows are arguments of the fit's compiled pieces, not constants in
+    them: a second record of the same layout (another settlement, another noise draw,
+    another speed) over a window of the same length elsewhere (a scan's next detection)
+    compiles nothing new and keeps no new memory mappings of compiled code (each program
+    keeps some 1 000, and a long scan that compiled per detection reached the kernel's
+    vm.max_map_count and died in XLA's compiler), and its fit is its own."""
     pieces = (inverse._grid_losses, inverse._jacobian)
     small = dict(max_iter=3, gls_rounds=1, lm_steps=2, progress=None)
 
-    def run(truth, seed, speed):
+    def run(truth, seed, speed, window):
         rec = synthesize(truth, speed=speed, key=jax.random.PRNGKey(seed), x0=X0, noise=0.05,
                          duration=0.5, **MODEL)
         exp = _experiment(rec)
-        return fit(exp, CosineProfile(window=(30.0, 44.0)), **small)
+        return fit(exp, CosineProfile(window=window), **small)
 
-    first = run(jt.CosineSettlement(0.010, 10.0, 38.0), 1, SPEED)
+    first = run(jt.CosineSettlement(0.010, 10.0, 38.0), 1, SPEED, (30.0, 44.0))
     sizes = [f._cache_size() for f in pieces]
+    maps = _map_count()
     assert all(n >= 1 for n in sizes)
-    second = run(jt.CosineSettlement(0.006, 8.0, 36.0), 2, 0.95 * SPEED)
+    second = run(jt.CosineSettlement(0.006, 8.0, 36.0), 2, 0.95 * SPEED, (29.3, 43.3))
     assert [f._cache_size() for f in pieces] == sizes
+    assert _map_count() - maps < 200  # a recompiled Jacobian alone adds ~1 000
     assert np.abs(second.params - first.params).max() > 1e-4
+    assert second.profile.window == (29.3, 43.3)
     # and the reused program gives what a fresh trace gives
     jax.clear_caches()
-    again = run(jt.CosineSettlement(0.006, 8.0, 36.0), 2, 0.95 * SPEED)
+    again = run(jt.CosineSettlement(0.006, 8.0, 36.0), 2, 0.95 * SPEED, (29.3, 43.3))
     np.testing.assert_allclose(again.params, second.params, rtol=1e-9)
 
 

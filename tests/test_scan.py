@@ -223,14 +223,27 @@ def test_a_record_without_measurable_sensor_noise_is_refused():
 
 
 @pytest.mark.slow
-def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, capsys):
+def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, capsys,
+                                                                      monkeypatch):
     """Through the CLI: ``synth --line-m`` makes 450 m of line at the coarse preset with two
     settlements, random irregularity, 5 % noise and braking at 0.25 m/s^2; ``scan`` (same
     preset) finds both, each centre within 1 m, amplitude and wavelength within the
     issue's 15 % or, where the record holds less than that (the irregularity draw
     decides), within 3 of the fit's own standard deviations; anything else it reports
     must be a peak near the threshold, as settlement-free line gives at the stated rate
-    (this draw's irregularity holds a 2.7 mm look-alike at 421 m, LR 21 against 19)."""
+    (this draw's irregularity holds a 2.7 mm look-alike at 421 m, LR 21 against 19).
+    Every detection's fit after the first runs the first one's compiled programs: the
+    process keeps no new memory mappings of compiled code per detection (a program keeps
+    ~1 000; a long scan that compiled per detection reached vm.max_map_count and died)."""
+    maps, response = [], sc._response
+
+    def counted(*args, **kw):  # the fitted response: the last thing a detection's fit runs
+        out = response(*args, **kw)
+        with open("/proc/self/maps") as fh:
+            maps.append(sum(1 for _ in fh))
+        return out
+
+    monkeypatch.setattr(sc, "_response", counted)
     model = ["--resolution", "coarse"]
     record = tmp_path / "line.csv"
     assert main(["synth", "--line-m", "450", "--amplitude-mm", "8,6", "--wavelength-m", "12,18",
@@ -283,6 +296,7 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
             assert 0.0 < abs(d["leftover_centre_m"] - d["centre_m"]) < summary["window_s"] * max(
                 summary["speed_range_m_s"])
     assert f"{len(rows)} settlement(s)" in capsys.readouterr().out
+    assert len(maps) >= 2 and max(b - a for a, b in zip(maps, maps[1:])) < 300, maps
 
 
 @pytest.mark.slow
