@@ -74,6 +74,27 @@ def _enable_compilation_cache():
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
+# Memory mappings a command may need: XLA's CPU compiler keeps each compiled program's
+# machine code in mappings of its own (~1 000 for a fit's Jacobian program); a scan of a
+# 1 km record with three detections peaked at 13 300 at paper resolution (docs/benchmarks.md). A process at
+# the kernel's vm.max_map_count dies inside the compiler (SIGSEGV).
+MIN_MAP_COUNT = 32768
+
+
+def _check_map_limit(path="/proc/sys/vm/max_map_count"):
+    """Warn, naming the fix, where the host's mapping limit is below what a command may need."""
+    try:
+        with open(path) as fh:
+            limit = int(fh.read())
+    except (OSError, ValueError):  # not Linux, or not readable: nothing to say
+        return
+    if limit < MIN_MAP_COUNT:
+        print(f"jaxtrack: warning: vm.max_map_count is {limit}; a long scan or fit may need "
+              f"{MIN_MAP_COUNT} memory mappings or more, and a process that reaches the limit "
+              "crashes inside XLA's compiler. Raise it: sudo sysctl -w "
+              f"vm.max_map_count={4 * MIN_MAP_COUNT}", file=sys.stderr)
+
+
 # the defaults of the paper's example, from the library's own
 _PAPER = {f.name: f.default for f in dataclasses.fields(CosineSettlement)}
 
@@ -772,6 +793,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_scan)
     args = parser.parse_args(argv)
+    _check_map_limit()
     _enable_x64()
     _enable_compilation_cache()
     try:

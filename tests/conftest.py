@@ -18,30 +18,102 @@ jax.config.update("jax_enable_x64", True)
 os.environ["JAXTRACK_CACHE_DIR"] = "off"
 
 
-# XLA's CPU compiler (jaxlib 0.10) has crashed an xdist worker with a segfault inside
-# `backend_compile_and_load` in about one full run in three, each time in a different test and
-# never when that test was rerun alone. The loadfile scheduler already puts the unfinished rest of
-# the crashed file back in the queue, the crashed test included, so it runs again on a fresh
-# worker. A first crash of a test is reported as a rerun (listed at the end, so it is never
-# silent); a second crash of the same test fails the run, as does any ordinary failure.
-_crashes: dict[str, int] = {}
+# What each test file costs in compiled programs, summed over the xdist workers and printed at
+# the end of the run: a test's time is mostly the XLA programs it compiles, so a change that
+# adds programs shows here first. Each compiled program also keeps memory mappings of its
+# machine code for as long as JAX caches it (some 1 000 for a fit's Jacobian); a process that
+# reaches the kernel's vm.max_map_count dies inside XLA's compiler ("LLVM compilation error:
+# Cannot allocate memory", then SIGSEGV: benchmarks/bench_map_count.py, docs/benchmarks.md).
+# A worker runs many files, so past MAP_GUARD of the limit it drops JAX's caches before it
+# starts another file (within a file, tests share their module's programs: dropping them after
+# every test once past 40 % made one run compile 2 590 s instead of ~1 600).
+_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+_compiled = {"n": 0, "s": 0.0}
+MAP_GUARD = 0.5
 
 
-@pytest.hookimpl(optionalhook=True)
-def pytest_handlecrashitem(crashitem, report, sched):
-    _crashes[crashitem] = _crashes.get(crashitem, 0) + 1
-    if _crashes[crashitem] == 1:
-        report.outcome = "rerun"
+def _on_event(event, duration, **_):
+    if event == _COMPILE_EVENT:
+        _compiled["n"] += 1
+        _compiled["s"] += duration
 
 
-def pytest_report_teststatus(report, config):
-    if report.outcome == "rerun":
-        return "rerun", "R", ("RERUN", {"yellow": True})
-    return None
+jax.monitoring.register_event_duration_secs_listener(_on_event)
+
+
+def _map_count():
+    try:
+        with open("/proc/self/maps") as fh:
+            return sum(1 for _ in fh)
+    except OSError:  # not Linux
+        return 0
+
+
+def _map_limit():
+    try:
+        with open("/proc/sys/vm/max_map_count") as fh:
+            return int(fh.read())
+    except (OSError, ValueError):
+        return 0
+
+
+_LIMIT = _map_limit()
+_START = pytest.StashKey[tuple]()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    item.stash[_START] = (_compiled["n"], _compiled["s"])
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    if call.when == "teardown" and _START in item.stash:  # before the report copies them
+        n0, s0 = item.stash[_START]
+        item.user_properties.append(("xla", (_compiled["n"] - n0, _compiled["s"] - s0,
+                                             _map_count())))
+    yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    yield
+    another_file = nextitem is None or nextitem.path != item.path
+    if _LIMIT and another_file and _map_count() > MAP_GUARD * _LIMIT:
+        import gc
+
+        jax.clear_caches()
+        gc.collect()
+
+
+_per_file: dict[str, list] = {}
+_seconds: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    _seconds[report.nodeid] = _seconds.get(report.nodeid, 0.0) + report.duration
+    if report.when != "teardown":
+        return
+    for key, value in report.user_properties:
+        if key == "xla":
+            n, s, maps = value
+            row = _per_file.setdefault(report.nodeid.split("::")[0], [0, 0.0, 0])
+            row[0] += n
+            row[1] += s
+            row[2] = max(row[2], maps)
 
 
 def pytest_terminal_summary(terminalreporter):
-    if _crashes:
-        terminalreporter.section("worker crashes (the test ran again on a fresh worker)")
-        for nodeid, n in _crashes.items():
-            terminalreporter.line(f"{nodeid}: crashed {n}x")
+    if not _per_file:
+        return
+    tr = terminalreporter
+    tr.section("XLA compilations per test file")
+    tr.line(f"{'file':40s} {'programs':>9s} {'compile s':>10s} {'peak maps':>10s}")
+    for name, (n, s, maps) in sorted(_per_file.items(), key=lambda kv: -kv[1][1]):
+        tr.line(f"{name:40s} {n:9d} {s:10.1f} {maps:10d}")
+    total_n = sum(r[0] for r in _per_file.values())
+    total_s = sum(r[1] for r in _per_file.values())
+    tr.line(f"{'total':40s} {total_n:9d} {total_s:10.1f}   (vm.max_map_count {_LIMIT})")
+    tr.section("slowest tests (setup + call + teardown, s)")
+    for nodeid, sec in sorted(_seconds.items(), key=lambda kv: -kv[1])[:15]:
+        tr.line(f"{sec:8.1f}  {nodeid}")
