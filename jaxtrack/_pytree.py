@@ -17,13 +17,15 @@ from __future__ import annotations
 
 import contextvars
 import dataclasses
+import functools
 import math
+import re
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["pytree_dataclass", "static", "enforce"]
+__all__ = ["pytree_dataclass", "static", "enforce", "readable_errors"]
 
 # set by enforce(): where check_range records the checks it cannot make on tracers
 _DEFERRED = contextvars.ContextVar("jaxtrack_deferred_checks", default=None)
@@ -130,6 +132,32 @@ def enforce(*trees, throw: bool = True, also=None):
         checked[id(value)] = eqx.error_if(current, jnp.any(bad(value)), message)
     out = [jax.tree_util.tree_map(lambda x: checked.get(id(x), x), t) for t in trees]
     return (*out, ok)
+
+
+_RUNTIME_MESSAGE = re.compile(r"EquinoxRuntimeError: (.+)")
+
+
+def readable_errors(fn):
+    """``fn`` with a failed run-time check re-raised as ``ValueError(its message)``.
+
+    Where ``fn``'s own compiled pieces run (a plain call, or under ``vmap``, which
+    runs them at once), equinox's error arrives as a runtime error whose text opens
+    with JAX's and equinox's own lines; the parameter's name and range come first
+    here. Under a caller's ``jit`` the program runs after ``fn`` has returned, so
+    what the caller sees is JAX's error, with the same message in its text.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except Exception as err:  # equinox's and JAX's runtime errors share no public base
+            found = _RUNTIME_MESSAGE.search(str(err))
+            if found is None or isinstance(err, ValueError):
+                raise
+            raise ValueError(found.group(1).strip()) from err
+
+    return wrapper
 
 
 def check_finite(name: str, value, unit: str = "") -> None:

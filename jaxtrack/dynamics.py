@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._pytree import _concrete, check_range, enforce, pytree_dataclass, static
+from ._pytree import _concrete, check_range, enforce, pytree_dataclass, readable_errors, static
 from ._xla import as_slice
 from .fixed_point import RESULTS, fixed_point
 from .integrator import zhai_integrate, zhai_stability_limit
@@ -106,6 +106,7 @@ class DynamicResult:
     """s, the time step."""
 
 
+@readable_errors
 def simulate(
     scenario: Scenario,
     *,

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._pytree import _concrete, check_range, pytree_dataclass, static
+from ._pytree import _concrete, check_range, pytree_dataclass, readable_errors, static
 from ._types import KeyLike, Profile, RealArrayLike
 from .dynamics import DEFAULT_DT, _Model, _travel, _unpack_series, check_time_step
 from .integrator import zhai_integrate
@@ -241,6 +241,7 @@ def _sine_shift(n, length, d):
     return out
 
 
+@readable_errors
 def simulate_line(scenario: Scenario, *, duration: float, modes: ModeCounts | None = None,
                   dt: float = DEFAULT_DT, hop: float = DEFAULT_HOP, save_every: int = 20,
                   behind: float = DEFAULT_BEHIND, ahead: float = DEFAULT_AHEAD,

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._pytree import check_finite, check_range, enforce, pytree_dataclass, static
+from ._pytree import check_finite, check_range, enforce, pytree_dataclass, readable_errors, static
 from ._types import ArrayLike
 from .contact import ContactLaw, ExactContact
 from .fixed_point import RESULTS, fixed_point
@@ -93,6 +93,7 @@ class StaticResult:
     """The contact iterations allowed."""
 
 
+@readable_errors
 def solve_static(
     track: AbstractTrack,
     settlement: AbstractSettlement | None = None,

@@ -22,7 +22,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxtyping import Float, Int
 
-from ._pytree import check_range
+from ._pytree import check_range, readable_errors
 from ._types import RealArrayLike
 from .contact import ContactLaw, ExactContact
 from .dynamics import DEFAULT_DT, DEFAULT_SPEED, DEFAULT_X0, check_time_step, plan_run, simulate
@@ -94,6 +94,7 @@ class SweepResult:
         return out
 
 
+@readable_errors
 def sweep(
     amplitudes: RealArrayLike,
     wavelengths: RealArrayLike,

@@ -1,6 +1,7 @@
 """Failures that survive jit and vmap, result codes, and the shared fixed-point mechanism."""
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -34,6 +35,24 @@ def test_invalid_parameter_raises_under_jit_and_vmap():
     # valid traced values run as before
     np.testing.assert_allclose(np.asarray(jax.jit(_static_gap)(0.01)),
                                np.asarray(_static_gap(0.01)), atol=1e-10)  # ~1e-8 of 5 mm (docs/model.md)
+
+
+def test_what_a_user_sees_first_for_an_invalid_parameter():
+    """Under ``vmap`` (the library's own compiled pieces run inside its entry point) the
+    first line of the error is the parameter's name and range, as in a plain call. Under
+    a caller's ``jit`` the program runs after the entry point has returned: the first
+    line is JAX's ("... CpuCallback error calling callback ..."), and the parameter's
+    message is the error's own line further down."""
+    with pytest.raises(ValueError) as plain:
+        _static_gap(-0.01)
+    with pytest.raises(ValueError) as batched:
+        jax.vmap(_static_gap)(jnp.array([0.01, -0.01]))
+    for err in (plain, batched):
+        assert re.match(AMPLITUDE_RANGE, str(err.value).splitlines()[0])
+    with pytest.raises(Exception) as jitted:
+        jax.jit(_static_gap)(-0.01)
+    lines = str(jitted.value).splitlines()
+    assert any(re.search(r"EquinoxRuntimeError: " + AMPLITUDE_RANGE, line) for line in lines)
 
 
 def test_invalid_parameter_raises_in_the_dynamics_under_jit():
