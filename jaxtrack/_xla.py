@@ -1,4 +1,5 @@
-"""What XLA's CPU runtime asks of us: a deadlock workaround, and slices for regular indices.
+"""What XLA's CPU runtime asks of us: a deadlock workaround, slices for regular indices, and
+a maximum whose derivative survives XLA's fusion.
 
 The deadlock workaround is applied before JAX starts its backend.
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 import os
 import warnings
 
+import jax.numpy as jnp
 import numpy as np
 
 FLAG = "xla_cpu_enable_concurrency_optimized_scheduler"
@@ -49,3 +51,17 @@ def as_slice(idx):
         if step > 0 and np.array_equal(idx, idx[0] + step * np.arange(idx.size)):
             return slice(int(idx[0]), int(idx[-1]) + 1, int(step))
     return idx
+
+
+def peak(x):
+    """The largest element of ``x``, differentiated as that element (a one-hot cotangent).
+
+    ``jnp.max``'s derivative divides by the number of elements equal to the maximum. Where
+    XLA fuses the operand's computation (a step's spring forces) into both the reduction and
+    that comparison, the two copies may round differently; then no element equals the
+    maximum and the derivative is 0 / 0 = NaN, even for a zero cotangent, so a gradient of
+    anything through the integrator is NaN. It happened at LLVM's optimisation level 0 (the
+    suite's); the element at ``argmax`` is the same value and needs no comparison.
+    """
+    flat = jnp.ravel(x)
+    return flat[jnp.argmax(flat)]

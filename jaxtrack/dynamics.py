@@ -31,7 +31,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._pytree import _concrete, check_range, enforce, pytree_dataclass, readable_errors, static
-from ._xla import as_slice
+from ._xla import as_slice, peak
 from .fixed_point import RESULTS, fixed_point
 from .integrator import zhai_integrate, zhai_stability_limit
 from .modal import ModeCounts
@@ -474,7 +474,7 @@ class _Model:
         # one row per step, not one buffer per series: each stacked output is
         # its own kernel inside the scan (column layout: _series_layout)
         out = jnp.concatenate([xw, p, A_veh[self.body_rows], rail_w,
-                               jnp.max(forces.fastener)[None], jnp.max(forces.subgrade)[None]])
+                               peak(forces.fastener)[None], peak(forces.subgrade)[None]])
         return jnp.concatenate([A_track, A_veh]), out
 
     def fields(self, X, V, n):
