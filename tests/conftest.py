@@ -6,6 +6,18 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+# The suite is bound by compilation (some 3 500 programs, most of its time). At LLVM's
+# optimisation level 0 XLA compiles them in about half the time and runs them at about half
+# the speed (test_dynamics: 42 -> 24 s compiling; a paper-resolution run 0.55 -> 1.0 s); the
+# results agree with the default's to round-off (1e-11 relative on the paper's run), so every
+# check means what it meant. Benchmarks, notebooks as committed, and users run at XLA's
+# default; JAXTRACK_TEST_XLA_OPT=default runs the suite there too. Set before anything
+# starts XLA's backend, and inherited by the suite's subprocesses (notebook kernels, CLI runs).
+if os.environ.get("JAXTRACK_TEST_XLA_OPT", "0") != "default" and \
+        "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                               " --xla_backend_optimization_level=0").strip()
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
 

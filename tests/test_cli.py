@@ -193,6 +193,7 @@ def test_run_command_with_a_train(tmp_path, capsys):
     assert "x 2 cars" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_compilation_cache_is_filled_reused_and_can_be_turned_off(tmp_path):
     """Each CLI process stores its compiled programs in the cache directory; a second process
     with the same model writes the same results (loading, not compiling, is what makes it

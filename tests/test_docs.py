@@ -1,6 +1,7 @@
 """The README's two commands, the documentation site (built strictly, its reference
 covering the public API) and every assumed default documented in it."""
 
+import ast
 import dataclasses
 import os
 import pathlib
@@ -29,6 +30,26 @@ def test_readme_starts_with_the_two_commands():
     test_cmd = blocks[1].split("```")[0].strip()
     ci = (ROOT / ".ci" / "run").read_text()
     assert test_cmd in ci.splitlines()
+
+
+def _is_slow(node):
+    """Whether a decorator list marks the whole test slow (``@pytest.mark.slow``)."""
+    return any(ast.unparse(d) == "pytest.mark.slow" for d in node.decorator_list)
+
+
+def test_the_fast_lane_runs_a_test_of_every_test_file():
+    """The contributors' fast lane (``-m "not slow"``, README) leaves out the slow cases but
+    keeps at least one test of every file: a change that breaks a file's subject is caught
+    there. Read from the files' syntax, so this check costs no collection."""
+    for path in sorted((ROOT / "tests").glob("test_*.py")):
+        tree = ast.parse(path.read_text())
+        if any(isinstance(n, ast.Assign) and any(ast.unparse(t) == "pytestmark" for t in n.targets)
+               and "slow" in ast.unparse(n.value) for n in tree.body):
+            raise AssertionError(f"{path.name}: every test marked slow (pytestmark)")
+        fast = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)
+                and n.name.startswith("test_") and not _is_slow(n)]
+        assert fast, f"{path.name}: no test left in the fast lane"
+    assert '-m "not slow"' in README
 
 
 def test_line_and_scan_defaults_are_documented():

@@ -23,7 +23,8 @@ def _assert_standing_still(r):
     assert float(jnp.max(jnp.abs(r.carbody_acc))) < 1e-6
 
 
-@pytest.mark.parametrize("contact", [jt.ExactContact(), jt.SmoothContact(1e-6)])
+@pytest.mark.parametrize("contact", [jt.ExactContact(),
+                                     pytest.param(jt.SmoothContact(1e-6), marks=pytest.mark.slow)])
 def test_vehicle_standing_on_the_settled_track_does_not_move(contact):
     """The same over a settlement the track has lost contact with: the modal static
     state is the equilibrium of the equations of motion, contact set included."""
@@ -44,6 +45,7 @@ def test_undisturbed_track_keeps_the_static_load():
     assert float(jnp.max(jnp.abs(r.carbody_acc))) < 0.01
 
 
+@pytest.mark.slow
 def test_slow_load_reproduces_the_static_deflection():
     """A vehicle creeping at 1 m/s: rail deflection under the wheels vs the static
     flexibility solve with the four wheel loads there.

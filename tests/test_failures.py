@@ -55,6 +55,7 @@ def test_what_a_user_sees_first_for_an_invalid_parameter():
     assert any(re.search(r"EquinoxRuntimeError: " + AMPLITUDE_RANGE, line) for line in lines)
 
 
+@pytest.mark.slow
 def test_invalid_parameter_raises_in_the_dynamics_under_jit():
     def peak(a):
         return run(TRACK, jt.Vehicle(), jt.CosineSettlement(a, 10.0, 70.0), x0=60.0,

@@ -34,6 +34,7 @@ def jacobian():
     return np.asarray(jax.jacfwd(outputs)(jnp.asarray(P0)))
 
 
+@pytest.mark.slow
 def test_forward_and_reverse_mode_agree(jacobian):
     reverse = np.stack([np.asarray(jax.grad(lambda p, i=i: outputs(p)[i])(jnp.asarray(P0)))
                         for i in range(3)])
@@ -56,6 +57,7 @@ def test_gradient_matches_central_differences(jacobian, i):
     assert np.all(jacobian[:, i] != 0), NAMES[i]
 
 
+@pytest.mark.slow
 def test_grad_under_jit_and_vmap_equals_plain():
     def peak(a):
         return outputs(jnp.asarray(P0).at[0].set(a))[0]
@@ -68,6 +70,7 @@ def test_grad_under_jit_and_vmap_equals_plain():
     np.testing.assert_allclose(vmapped, plain, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_gradients_finite_through_contact_switches():
     """No NaN or inf where contacts switch.
 
@@ -97,6 +100,7 @@ def test_smooth_contact_tends_to_exact_in_the_dynamics():
     assert max(errors[2:]) < 1e-4
 
 
+@pytest.mark.slow
 def test_smooth_maxima_bound_the_exact_ones():
     r = run(TRACK, VEHICLE, jt.CosineSettlement(*P0[:3]), **SHORT)
     for exact, smooth, scale, n in (
@@ -113,6 +117,7 @@ def test_smooth_maxima_bound_the_exact_ones():
 TRACK_LEAVES = ("fastener_stiffness", "mortar_E", "subgrade_damping", "slab_E", "base_E")
 
 
+@pytest.mark.slow
 def test_gradient_with_respect_to_track_leaves():
     """k1, k2 (via the mortar modulus), c3, slab and base EI (via E): jacfwd vs central
     differences on a 0.05 s run over the section. Step 1e-4 x value: the peak barely
@@ -134,6 +139,7 @@ def test_gradient_with_respect_to_track_leaves():
         assert J[i] == pytest.approx(fd, rel=1e-3), name
 
 
+@pytest.mark.slow
 def test_gradient_with_respect_to_free_form_nodes():
     """A nodal settlement profile: one reverse pass gives every node's sensitivity."""
     def peak(values):

@@ -440,6 +440,7 @@ def test_profile_plot_survives_draws_past_the_bounds(tmp_path):
     assert (tmp_path / "p.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_passes_add_their_information():
     """Two records of one settlement at different speeds: the joint covariance is the inverse
     of the summed single-pass information, smaller than either pass's."""
@@ -460,6 +461,7 @@ def test_passes_add_their_information():
     assert float(loss(q)) == pytest.approx(0.5 * (float(la(q)) + float(lb(q))), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
     """The two least-squares optimisers (Gauss-Newton with forward-mode Jacobians; optax's
     L-BFGS on reverse-mode gradients) minimise one loss: from one start they agree on the
@@ -490,6 +492,7 @@ def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
         assert direct[0] < min(direct[1:])
 
 
+@pytest.mark.slow
 def test_the_gls_stage_starts_from_the_lowest_of_the_given_starts():
     """``gls_starts``: the first GLS round starts from the lowest of the starts given (and
     the least-squares optimum) under its own objective, computed here from the round's
@@ -541,6 +544,7 @@ def _map_count():
         return sum(1 for _ in fh)
 
 
+@pytest.mark.slow
 def test_a_second_record_with_the_same_layout_reuses_the_compiled_fit():
     """Records and fit windows are arguments of the fit's compiled pieces, not constants in
     them: a second record of the same layout (another settlement, another noise draw,

@@ -72,6 +72,7 @@ def test_line_run_refusals_name_the_parameter():
         simulate_line(scn.replace(settlement=far), duration=1.0)
 
 
+@pytest.mark.slow
 def test_a_tabulated_quadratic_trajectory_is_the_braking_run():
     """A braking run (0.25 m/s^2, irregular line, a settlement) given as positions at
     20 Hz against the same run from its x0, speed and acceleration: the cubic Hermite

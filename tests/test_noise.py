@@ -216,6 +216,7 @@ LONG_MODES, LONG_DT = model_resolution(LONG, "coarse")
 TWIN = dict(speed=300 / 3.6, x0=25.0, track=LONG, modes=LONG_MODES, dt=LONG_DT)
 
 
+@pytest.mark.slow
 def test_lead_in_lets_the_start_transient_die_out():
     """Even a level track excites the vehicle (slabs every 5 m, fasteners every 0.625 m), so
     starting from rest is a transient: records started 35 m and 50 m before x0 agree ten times

@@ -156,6 +156,7 @@ def test_ride_metric_gradients_match_finite_differences():
         assert np.all(np.isfinite(np.asarray(g)))
 
 
+@pytest.mark.slow
 def test_run_metric_gradients_match_finite_differences():
     """Through the whole run: the over-bogie peak (smooth), W and the weighted r.m.s., with
     respect to the settlement amplitude (step 1e-6 x value; tolerance 2e-4 relative, as for

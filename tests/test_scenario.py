@@ -32,6 +32,7 @@ def test_perfect_contact_is_the_settlement_on_the_rail_over_a_level_bilateral_su
     assert set(lead) == {"unloading_kN", "peak_kN", "rail_before_section_mm", "rail_at_centre_mm"}
 
 
+@pytest.mark.slow
 def test_the_paired_runs_are_the_plain_ones_in_one_structure():
     """with_perfect_contact: the run and its comparison share one pytree structure (so one
     compiled program), and give what the scenario and perfect_contact() give, for the exact
@@ -52,6 +53,7 @@ def test_the_paired_runs_are_the_plain_ones_in_one_structure():
         jt.Scenario(TRACK, jt.Vehicle(), jt.UniformSettlement(0.001)).with_perfect_contact()
 
 
+@pytest.mark.slow
 def test_scenario_is_a_pytree_that_jit_vmap_and_grad_take_as_it_is():
     s = jt.Scenario(TRACK, jt.Vehicle(), SETTLED, x0=60.0)
     leaves, tree = jax.tree_util.tree_flatten(s)
@@ -121,6 +123,7 @@ def test_standing_train_stays_in_equilibrium(three):
     assert r.carbody_acc.shape == (r.t.size, 3) and r.carbody_acc_bogie.shape == (r.t.size, 3, 2)
 
 
+@pytest.mark.slow
 def test_train_over_the_settlement_cars_coupled_only_through_the_track(three):
     """The leading car meets the settlement first and the cars are coupled only through the
     track (no car-car terms in the vehicle equations); the summaries cover every car."""
@@ -145,6 +148,7 @@ def test_train_over_the_settlement_cars_coupled_only_through_the_track(three):
         assert np.all(off == 0)
 
 
+@pytest.mark.slow
 def test_the_vehicle_follows_a_braking_motion():
     """x(t) = x0 + v t + a t^2/2 + j t^3/6 for the leading wheelset, the others behind it."""
     modes = jt.ModeCounts(rail=120, slab=6, base=60)

@@ -23,7 +23,8 @@ def outputs(p, contact):
     return jnp.stack([jt.rail_deflection_at(r, 70.0), jnp.max(r.subgrade_force)])
 
 
-@pytest.mark.parametrize("contact", [jt.ExactContact(), jt.SmoothContact(1e-6)], ids=["exact", "smooth"])
+@pytest.mark.parametrize("contact", [pytest.param(jt.ExactContact(), marks=pytest.mark.slow),
+                                     jt.SmoothContact(1e-6)], ids=["exact", "smooth"])
 def test_gradients_match_finite_differences(contact):
     """Central differences with step 1e-5 x value; tolerance 2e-3 relative.
 
@@ -44,6 +45,7 @@ def test_gradients_match_finite_differences(contact):
         assert np.all(np.abs(J[:, i]) > 0), name
 
 
+@pytest.mark.slow
 def test_jit_and_vmap_match_plain_call():
     contact = jt.ExactContact()
     plain = np.stack([np.asarray(outputs(P0 * f, contact)) for f in (0.8, 1.0, 1.3)])

@@ -51,6 +51,7 @@ def test_rows_equal_single_runs(small):
             assert row[name] == pytest.approx(expected[name], rel=1e-7, abs=1e-12), name
 
 
+@pytest.mark.slow
 def test_chunked_equals_unchunked(small):
     for chunk in (1, 3):  # 3 does not divide 4 cases: the last chunk is padded
         other = sweep(AMPS, WAVES, SPEEDS, chunk_size=chunk, progress=None, **SHORT)
@@ -89,6 +90,7 @@ print(json.dumps({{k: v.tolist() for k, v in r.metrics.items()}}))
 """
 
 
+@pytest.mark.slow
 def test_two_processes_sweep_as_one(small):
     """Two JAX processes on this machine (jax.distributed with a local coordinator, CPU, one
     device each, gloo collectives): the sharded sweep's rows, gathered in each process,
@@ -153,6 +155,7 @@ def test_bad_sweep_input():
         sweep(AMPS, [8.0, 200.0], progress=None, **SHORT)
 
 
+@pytest.mark.slow
 def test_repeated_batches_do_not_hang():
     """Regression: without jaxtrack's XLA flag (see jaxtrack/_xla.py) the second execution
     of a batch-4 sweep hung on CPU in 4 of 4 tries. Fresh process, no XLA_FLAGS preset."""
@@ -169,6 +172,7 @@ def test_repeated_batches_do_not_hang():
     assert out.stdout.strip().endswith("done")
 
 
+@pytest.mark.slow
 def test_a_train_sweeps_on_its_own_layout():
     """A train without a track: the paper's layout moved and lengthened for it (layout_for),
     and each row is the train's single run there."""

@@ -74,6 +74,7 @@ def test_static_stage_uses_only_the_interface():
                                   np.asarray(jt.base_deflection_at(a, x)))
 
 
+@pytest.mark.slow
 def test_dynamic_stage_uses_only_the_interface():
     track = jt.Track()
     kw = dict(modes=MODES, duration=0.05)
