@@ -19,13 +19,15 @@ compilation, the runs, figures), timed from outside. Three settings:
   programs).
 
 Printed: seconds per call for each, the warm/off ratio, the cache's size, and
-the peak RSS of the child processes.
+the peak RSS of the child processes; then ``jaxtrack --help`` as a whole process
+(best and median of 5; with ``--baseline``, the baseline's too, alternated).
 """
 
 import argparse
 import os
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -44,6 +46,17 @@ def call(argv, cache, out, package=None):
     subprocess.run([sys.executable, "-m", "jaxtrack.cli", *argv, "--out", out], env=env,
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                    cwd=os.path.dirname(out))
+    return time.perf_counter() - t0
+
+
+def help_seconds(package=None):
+    """One ``python -m jaxtrack.cli --help`` process, timed from outside."""
+    env = {**os.environ}
+    if package is not None:
+        env["PYTHONPATH"] = package
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "jaxtrack.cli", "--help"], env=env, check=True,
+                   stdout=subprocess.DEVNULL, cwd=package or os.getcwd())
     return time.perf_counter() - t0
 
 
@@ -79,6 +92,11 @@ def main():
             if args.baseline is not None:
                 base_warm.append(call(argv, base_cache, os.path.join(work, f"bwarm{k}"),
                                       package))
+        helps, base_helps = [], []
+        for _ in range(5):
+            helps.append(help_seconds())
+            if args.baseline is not None:
+                base_helps.append(help_seconds(package))
     finally:
         shutil.rmtree(work, ignore_errors=True)
     best_off, best_warm = min(off), min(warm)
@@ -92,6 +110,13 @@ def main():
         print(f"baseline {args.baseline}: cold {base_cold:.1f} s, warm {min(base_warm):.1f} s "
               f"(all: {', '.join(f'{v:.1f}' for v in base_warm)}); this tree / baseline: "
               f"cold {cold / base_cold:.2f}, warm {best_warm / min(base_warm):.2f}")
+    line = (f"jaxtrack --help as a whole process: best {min(helps):.2f} s, median "
+            f"{statistics.median(helps):.2f} s of 5")
+    if base_helps:
+        line += (f"; baseline best {min(base_helps):.2f} s, median "
+                 f"{statistics.median(base_helps):.2f} s; ratio (best) "
+                 f"{min(helps) / min(base_helps):.2f}")
+    print(line)
 
 
 if __name__ == "__main__":

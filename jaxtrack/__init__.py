@@ -1,33 +1,120 @@
 """jaxtrack: differentiable vehicle-slab track dynamics over settled subgrade."""
 
-from . import metrics, ride  # noqa: F401  (modules: jt.metrics, jt.ride)
-from ._xla import avoid_cpu_scheduler_deadlock
-from .contact import ExactContact, SmoothContact
-from .dynamics import DynamicResult, check_time_step, simulate
-from .fixed_point import RESULTS
-from .inverse import Experiment, FitResult, fit, synthesize
-from .irregularity import Irregularity, IrregularitySum, sample_irregularity
-from .line import LineResult, simulate_line, synthesize_line
-from .modal import ModeCounts
-from .noise import NoiseModel
-from .profiles import CosineProfile, FreeProfile
-from .record import Record, read_record, write_record
-from .scan import ScanResult, scan
-from .scenario import Scenario
-from .settlement import (
-    CosineSettlement,
-    FreeFormSettlement,
-    SettlementSum,
-    UniformSettlement,
-)
-from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
-from .sweep import SweepResult, settlement_limits, sweep
-from .track import Track
-from .vehicle import VEHICLES, AbstractVehicle, Train, Vehicle, vehicle_preset
-from .wheelrail import Hertz
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING
 
-# importing the modules above starts no computation; this must run before anything does
+from ._xla import avoid_cpu_scheduler_deadlock
+
+# before anything can start JAX's backend; it imports nothing of JAX's itself
 avoid_cpu_scheduler_deadlock()
+
+# The public names load their modules (and JAX) on first use, not on `import jaxtrack`: the
+# command line's `--help` and its argument errors answer without importing JAX (~1 s).
+_MODULES = {
+    "ExactContact": "contact",
+    "SmoothContact": "contact",
+    "DynamicResult": "dynamics",
+    "check_time_step": "dynamics",
+    "simulate": "dynamics",
+    "RESULTS": "fixed_point",
+    "Experiment": "inverse",
+    "FitResult": "inverse",
+    "fit": "inverse",
+    "synthesize": "inverse",
+    "Irregularity": "irregularity",
+    "IrregularitySum": "irregularity",
+    "sample_irregularity": "irregularity",
+    "LineResult": "line",
+    "simulate_line": "line",
+    "synthesize_line": "line",
+    "ModeCounts": "modal",
+    "NoiseModel": "noise",
+    "CosineProfile": "profiles",
+    "FreeProfile": "profiles",
+    "Record": "record",
+    "read_record": "record",
+    "write_record": "record",
+    "ScanResult": "scan",
+    "scan": "scan",
+    "Scenario": "scenario",
+    "CosineSettlement": "settlement",
+    "FreeFormSettlement": "settlement",
+    "SettlementSum": "settlement",
+    "UniformSettlement": "settlement",
+    "StaticResult": "static",
+    "base_deflection_at": "static",
+    "rail_deflection_at": "static",
+    "solve_static": "static",
+    "SweepResult": "sweep",
+    "settlement_limits": "sweep",
+    "sweep": "sweep",
+    "Track": "track",
+    "VEHICLES": "vehicle",
+    "AbstractVehicle": "vehicle",
+    "Train": "vehicle",
+    "Vehicle": "vehicle",
+    "vehicle_preset": "vehicle",
+    "Hertz": "wheelrail",
+}
+_SUBMODULES = ("metrics", "ride")  # jt.metrics, jt.ride
+
+if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
+    from . import metrics, ride  # noqa: F401  (modules: jt.metrics, jt.ride)
+    from .contact import ExactContact, SmoothContact
+    from .dynamics import DynamicResult, check_time_step, simulate
+    from .fixed_point import RESULTS
+    from .inverse import Experiment, FitResult, fit, synthesize
+    from .irregularity import Irregularity, IrregularitySum, sample_irregularity
+    from .line import LineResult, simulate_line, synthesize_line
+    from .modal import ModeCounts
+    from .noise import NoiseModel
+    from .profiles import CosineProfile, FreeProfile
+    from .record import Record, read_record, write_record
+    from .scan import ScanResult, scan
+    from .scenario import Scenario
+    from .settlement import (
+        CosineSettlement,
+        FreeFormSettlement,
+        SettlementSum,
+        UniformSettlement,
+    )
+    from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
+    from .sweep import SweepResult, settlement_limits, sweep
+    from .track import Track
+    from .vehicle import VEHICLES, AbstractVehicle, Train, Vehicle, vehicle_preset
+    from .wheelrail import Hertz
+
+
+def __getattr__(name):
+    if name in _MODULES:
+        value = getattr(importlib.import_module(f".{_MODULES[name]}", __name__), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value  # found once
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_MODULES) | set(_SUBMODULES))
+
+
+class _Package(types.ModuleType):
+    """The package, whose functions ``scan`` and ``sweep`` keep their names when their
+    modules of the same names are imported (Python sets an imported submodule as an
+    attribute of its package; ``importlib.import_module("jaxtrack.scan")`` is the module)."""
+
+    def __setattr__(self, name, value):
+        if isinstance(value, types.ModuleType) and _MODULES.get(name) == name:
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
 
 __all__ = [
     "CosineProfile",

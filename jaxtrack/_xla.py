@@ -18,9 +18,9 @@ the backend is already running, we warn instead of silently doing nothing.
 from __future__ import annotations
 
 import os
+import sys
 import warnings
 
-import jax.numpy as jnp
 import numpy as np
 
 FLAG = "xla_cpu_enable_concurrency_optimized_scheduler"
@@ -30,9 +30,8 @@ def avoid_cpu_scheduler_deadlock() -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     if FLAG in flags:
         return
-    from jax._src import xla_bridge
-
-    if xla_bridge.backends_are_initialized():
+    bridge = sys.modules.get("jax._src.xla_bridge")  # not imported: no backend yet
+    if bridge is not None and bridge.backends_are_initialized():
         warnings.warn(
             f"jaxtrack: JAX's backend started before jaxtrack was imported, so --{FLAG}=false "
             "could not be set; batched runs (sweep) may hang on CPU. Import jaxtrack first or "
@@ -63,5 +62,7 @@ def peak(x):
     anything through the integrator is NaN. It happened at LLVM's optimisation level 0 (the
     suite's); the element at ``argmax`` is the same value and needs no comparison.
     """
+    import jax.numpy as jnp  # here: importing jaxtrack imports nothing of JAX's
+
     flat = jnp.ravel(x)
     return flat[jnp.argmax(flat)]

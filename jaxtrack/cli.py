@@ -10,17 +10,8 @@ import sys
 
 import numpy as np
 
-from ._pytree import check_range
-
-# constants only: importing these modules starts no JAX computation
-from .contact import DEFAULT_SMOOTH_WIDTH
-from .dynamics import DEFAULT_SPEED, DEFAULT_X0
-from .inverse import DEFAULT_ADAM_STEPS, DEFAULT_MAX_ITER, DEFAULT_RATE, NOISE_MODELS
-from .profiles import DEFAULT_NODE_SPACING, DEFAULT_SMOOTHNESS, DEFAULT_WAVELENGTH_RANGE
-from .resolution import RESOLUTIONS
-from .scan import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE, SCAN_SLABS
-from .settlement import CosineSettlement
-from .track import Track
+# The library (and with it JAX, ~1 s) is imported inside the functions, for the one command
+# that runs: `jaxtrack --help` and an unknown command answer without it.
 
 KMH = 3.6  # km/h per m/s
 
@@ -95,16 +86,20 @@ def _check_map_limit(path="/proc/sys/vm/max_map_count"):
               f"vm.max_map_count={4 * MIN_MAP_COUNT}", file=sys.stderr)
 
 
-# the defaults of the paper's example, from the library's own
-_PAPER = {f.name: f.default for f in dataclasses.fields(CosineSettlement)}
+def _paper():
+    """The defaults of the paper's example, from the library's own."""
+    from .settlement import CosineSettlement
+
+    return {f.name: f.default for f in dataclasses.fields(CosineSettlement)}
 
 
 def _add_settlement_args(p):
-    p.add_argument("--amplitude-mm", type=float, default=1e3 * _PAPER["amplitude"],
+    paper = _paper()
+    p.add_argument("--amplitude-mm", type=float, default=1e3 * paper["amplitude"],
                    help="settlement amplitude A (mm)")
-    p.add_argument("--wavelength-m", type=float, default=_PAPER["wavelength"],
+    p.add_argument("--wavelength-m", type=float, default=paper["wavelength"],
                    help="settlement wavelength s (m)")
-    p.add_argument("--centre-m", type=float, default=_PAPER["centre"],
+    p.add_argument("--centre-m", type=float, default=paper["centre"],
                    help="centre of the settled section (m)")
     p.add_argument("--contact", choices=("exact", "smooth"), default="exact",
                    help="subgrade contact law (default: exact, the paper's step law)")
@@ -112,6 +107,8 @@ def _add_settlement_args(p):
 
 
 def _add_smooth_width_arg(p):
+    from .contact import DEFAULT_SMOOTH_WIDTH
+
     p.add_argument("--smooth-width-mm", type=float, default=1e3 * DEFAULT_SMOOTH_WIDTH,
                    help=f"width of the smooth contact law (mm; default "
                         f"{1e3 * DEFAULT_SMOOTH_WIDTH:g} mm)")
@@ -134,6 +131,7 @@ def _add_cars_arg(p):
 
 def _train(args):
     """The --vehicle preset, or a train of --cars of them."""
+    from ._pytree import check_range
     from .vehicle import Train
 
     check_range("--cars", args.cars, 1)
@@ -385,6 +383,9 @@ def _cmd_sweep(args) -> int:
 
 
 def _add_model_args(p, slabs=None):
+    from .resolution import RESOLUTIONS
+    from .track import Track
+
     p.add_argument("--resolution", choices=tuple(RESOLUTIONS), default="paper",
                    help="model resolution: paper (dt 1e-4 s, rail modes to 1.25 m) or coarse "
                         "(dt 2e-4 s, rail modes to 2.5 m; ~2%% off in car-body acceleration, "
@@ -467,6 +468,7 @@ def _cmd_synth(args) -> int:
 def _synth_line(args, settlement, track, modes, dt, contact, key_irr, key_noise):
     import dataclasses
 
+    from .dynamics import DEFAULT_SPEED, DEFAULT_X0
     from .line import synthesize_line
     from .record import read_trajectory
 
@@ -533,6 +535,7 @@ def _speeds(exp) -> str:
 
 def _cmd_fit(args) -> int:
     from .contact import SmoothContact
+    from .dynamics import DEFAULT_SPEED, DEFAULT_X0
     from .inverse import Experiment, fit
     from .profiles import CosineProfile, FreeProfile
     from .record import read_record
@@ -654,14 +657,15 @@ def _cmd_scan(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="jaxtrack", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("static", help="stage 1: the track settled under its own weight")
+def _static_args(p):
     _add_settlement_args(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_static)
-    p = sub.add_parser("run", help="the paper's example: static stage, then both dynamic cases")
+
+
+def _run_args(p):
+    from .dynamics import DEFAULT_SPEED
+
     _add_settlement_args(p)
     p.add_argument("--speed-kmh", type=float, default=KMH * DEFAULT_SPEED, help="train speed (km/h)")
     p.add_argument("--irregularity", choices=("none", "chinese-hsr"), default="none",
@@ -671,12 +675,17 @@ def main(argv=None) -> int:
     _add_cars_arg(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_run)
-    p = sub.add_parser("sweep", help="grid of runs over amplitude x wavelength (x speed)")
+
+
+def _sweep_args(p):
+    from .dynamics import DEFAULT_SPEED
+
+    paper = _paper()
     p.add_argument("--amplitude-mm", default="5:30:6", help="START:STOP:COUNT or a,b,c (mm)")
     p.add_argument("--wavelength-m", default="5:40:8", help="START:STOP:COUNT or a,b,c (m)")
     p.add_argument("--speed-kmh", default=f"{KMH * DEFAULT_SPEED:g}",
                    help="START:STOP:COUNT or a,b,c (km/h)")
-    p.add_argument("--centre-m", type=float, default=_PAPER["centre"],
+    p.add_argument("--centre-m", type=float, default=paper["centre"],
                    help="centre of the section (m)")
     p.add_argument("--chunk-size", type=int, default=None, help="cases per vmap batch")
     p.add_argument("--max-carbody-acc", type=float, default=None,
@@ -688,12 +697,18 @@ def main(argv=None) -> int:
     _add_cars_arg(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_sweep)
-    p = sub.add_parser("synth", help="a synthetic car-body acceleration record (twin experiments)")
-    p.add_argument("--amplitude-mm", default=f"{1e3 * _PAPER['amplitude']:g}",
+
+
+def _synth_args(p):
+    from .dynamics import DEFAULT_SPEED, DEFAULT_X0
+    from .inverse import DEFAULT_RATE
+
+    paper = _paper()
+    p.add_argument("--amplitude-mm", default=f"{1e3 * paper['amplitude']:g}",
                    help="settlement amplitude (mm); a comma list gives a sum of cosines")
-    p.add_argument("--wavelength-m", default=f"{_PAPER['wavelength']:g}",
+    p.add_argument("--wavelength-m", default=f"{paper['wavelength']:g}",
                    help="settlement wavelength (m), or a list")
-    p.add_argument("--centre-m", default=f"{_PAPER['centre']:g}",
+    p.add_argument("--centre-m", default=f"{paper['centre']:g}",
                    help="centre of the section (m), or a list")
     p.add_argument("--contact", choices=("exact", "smooth"), default="exact",
                    help="subgrade contact law of the model that makes the record (default exact)")
@@ -727,7 +742,13 @@ def main(argv=None) -> int:
     _add_model_args(p)
     p.add_argument("--out", required=True, help="output CSV")
     p.set_defaults(func=_cmd_synth)
-    p = sub.add_parser("fit", help="fit a settlement profile to a measured acceleration record")
+
+
+def _fit_args(p):
+    from .dynamics import DEFAULT_SPEED, DEFAULT_X0
+    from .inverse import DEFAULT_ADAM_STEPS, DEFAULT_MAX_ITER, NOISE_MODELS
+    from .profiles import DEFAULT_NODE_SPACING, DEFAULT_SMOOTHNESS, DEFAULT_WAVELENGTH_RANGE
+
     p.add_argument("record", nargs="+",
                    help="CSV with time_s, carbody_acc_m_s2 [, position_m]; several: passes over "
                         "the same section (each its own kinematics and noise levels), fitted "
@@ -774,7 +795,11 @@ def main(argv=None) -> int:
     _add_model_args(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_fit)
-    p = sub.add_parser("scan", help="find and size every settlement in a long record")
+
+
+def _scan_args(p):
+    from .scan import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE, SCAN_SLABS
+
     p.add_argument("record", help="CSV with time_s, carbody_acc_m_s2 and position_m (required "
                                   "here), uniformly sampled, any length")
     p.add_argument("--profile", default="cosine",
@@ -792,6 +817,27 @@ def main(argv=None) -> int:
     _add_model_args(p, slabs=SCAN_SLABS)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_scan)
+
+
+# command: (its one-line help, what adds its options)
+_COMMANDS = {
+    "static": ("stage 1: the track settled under its own weight", _static_args),
+    "run": ("the paper's example: static stage, then both dynamic cases", _run_args),
+    "sweep": ("grid of runs over amplitude x wavelength (x speed)", _sweep_args),
+    "synth": ("a synthetic car-body acceleration record (twin experiments)", _synth_args),
+    "fit": ("fit a settlement profile to a measured acceleration record", _fit_args),
+    "scan": ("find and size every settlement in a long record", _scan_args),
+}
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="jaxtrack", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (summary, add_options) in _COMMANDS.items():
+        p = sub.add_parser(name, help=summary)
+        if argv and argv[0] == name:  # only the command that runs imports the library
+            add_options(p)
     args = parser.parse_args(argv)
     _check_map_limit()
     _enable_x64()
@@ -801,6 +847,8 @@ def main(argv=None) -> int:
     except (ValueError, FloatingPointError) as err:
         print(f"jaxtrack: error: {err}", file=sys.stderr)
         return 2
+
+
 
 
 if __name__ == "__main__":

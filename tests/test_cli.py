@@ -245,3 +245,33 @@ def test_a_low_map_limit_is_named_with_its_fix(tmp_path, capsys):
     _check_map_limit(str(high))
     _check_map_limit(str(tmp_path / "missing"))
     assert capsys.readouterr().err == ""
+
+
+def test_help_and_an_unknown_command_answer_without_importing_jax():
+    """`jaxtrack --help` lists the commands and an unknown command is named as an error
+    without JAX (its import alone takes ~1 s); the package's public names still load their
+    modules on first use, and the functions `scan` and `sweep` keep their names when their
+    modules of the same names are imported."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+import jaxtrack as jt
+from jaxtrack.cli import main
+for argv in (["--help"], ["no-such-command"]):
+    try:
+        main(argv)
+    except SystemExit:
+        pass
+assert "jax" not in sys.modules, "JAX imported"
+import importlib
+import jaxtrack.scan, jaxtrack.sweep
+assert callable(jt.scan) and callable(jt.sweep) and callable(jt.simulate)
+assert importlib.import_module("jaxtrack.scan").__name__ == "jaxtrack.scan"
+assert set(jt.__all__) <= set(dir(jt))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "static" in out.stdout and "scan" in out.stdout
+    assert "invalid choice: 'no-such-command'" in out.stderr
