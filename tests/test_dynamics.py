@@ -95,6 +95,31 @@ def test_time_step_past_stability_limit_is_refused():
         run(TRACK, VEHICLE, SETTLED, dt=5e-4, duration=0.05)
 
 
+def test_the_highest_mode_is_the_full_eigendecomposition_s():
+    """The time-step check's Lanczos iteration gives the largest eigenvalue and its
+    eigenvector as numpy's full ``eigh`` does: on matrices whose top eigenvalues are 2.5 %
+    apart (as the paper's model's), 1e-6 apart, and equal (then any unit vector of that
+    eigenspace: the residual is checked), on a spectrum that reaches the negative, and
+    where the iteration must run to the full dimension (a 3 x 3 and a diagonal matrix)."""
+    from jaxtrack.dynamics import _highest_mode
+
+    rng = np.random.default_rng(1)
+    n = 200
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    for top2 in (0.975, 1 - 1e-6, 1.0):
+        lam = np.concatenate([rng.uniform(-0.5, 0.9, n - 2), [top2, 1.0]]) * 4e7
+        A = (Q * lam) @ Q.T
+        w2, u = _highest_mode(A)
+        assert abs(w2 - 4e7) <= 1e-10 * 4e7, top2
+        assert np.linalg.norm(A @ u - w2 * u) <= 1e-5 * 4e7 * (top2 < 1.0) + 1e-6 * 4e7
+        if top2 == 0.975:  # a simple eigenvalue: the vector itself, up to its sign
+            assert abs(abs(u @ Q[:, -1]) - 1.0) < 1e-10
+    for A in (np.array([[2.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 4.0]]), np.diag([3.0, 1.0, 2.0])):
+        w2, u = _highest_mode(A)
+        ref, vecs = np.linalg.eigh(A)
+        assert abs(w2 - ref[-1]) < 1e-12 * ref[-1] and abs(abs(u @ vecs[:, -1]) - 1) < 1e-12
+
+
 def test_bad_dynamic_input():
     with pytest.raises(ValueError, match=r"duration: the leading wheelset would leave the track"):
         run(TRACK, VEHICLE, SETTLED, duration=2.0)
