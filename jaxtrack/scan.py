@@ -163,6 +163,11 @@ FIT_MAX_REJECTIONS = 3
 # it stopped: run to convergence it had taken 16 steps of ~3 s (29 nodes, coarse preset)
 # for changes in the fourth digit of the loss, which the GLS objective weighs differently
 FIT_LS_STEPS = 4
+# The free form's GLS stage runs one noise-level round, not fit's two: on the 300 m test
+# record (9 mm / 14 m, coarse preset, 29 nodes) the second round moved the levels in the
+# third digit (0.767 -> 0.764 of the PSD), the objective by 0.2 % and the deepest depth by
+# 0.08 % (8.852 -> 8.845 mm), for 8 more Jacobians: 90 of the detection's 245 s
+FIT_FREE_GLS_ROUNDS = 1
 # The least share of a window's mean noise variance that the sensor's white noise must hold.
 # The irregularity's response has a smooth covariance whose eigenvalues fall to round-off, so
 # the whitening divides by the sensor variance along most of a window's directions: without
@@ -876,7 +881,8 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
             min(max(row["amplitude_mm"] * 1e-3, 1e-4), 0.05), wave, centre - shift)(
             jnp.asarray(prof.nodes)))
         result = fit(exp, prof, start=start, noise=noise, ftol=FIT_FTOL,
-                     max_rejections=FIT_MAX_REJECTIONS, max_iter=FIT_LS_STEPS, progress=None)
+                     max_rejections=FIT_MAX_REJECTIONS, max_iter=FIT_LS_STEPS,
+                     gls_rounds=FIT_FREE_GLS_ROUNDS, progress=None)
         return DetectionFit(result, first, shift)
     prof = CosineProfile(exp.coverage, count=count)
     start = None

@@ -60,7 +60,8 @@ def test_line_and_scan_defaults_are_documented():
                        (scan, ("TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "DEFAULT_WAVELENGTHS",
                                "SPEED_BIN", "NOISE_SPEED_BIN", "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM",
                                "TEMPLATE_ERROR", "FIT_ERROR", "SCAN_SLABS", "FIT_LEAD", "FIT_TAIL",
-                               "FIT_QUANTUM", "FIT_FTOL", "FIT_MAX_REJECTIONS", "MIN_SENSOR_SHARE"))):
+                               "FIT_QUANTUM", "FIT_FTOL", "FIT_MAX_REJECTIONS", "MIN_SENSOR_SHARE",
+                               "FIT_LS_STEPS", "FIT_FREE_GLS_ROUNDS"))):
         for name in names:
             assert hasattr(mod, name)
             assert f"`{mod.__name__.split('.')[-1]}.{name}`" in DOCS, name
