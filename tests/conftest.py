@@ -17,6 +17,10 @@ if os.environ.get("JAXTRACK_TEST_XLA_OPT", "0") != "default" and \
         "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                                " --xla_backend_optimization_level=0").strip()
+# One thread of XLA's own per process, as one of BLAS's: the workers fill the cores, and a
+# run's threads beside the other worker's (or a notebook kernel's) only take turns.
+if "xla_cpu_multi_thread_eigen" not in os.environ["XLA_FLAGS"]:
+    os.environ["XLA_FLAGS"] += " --xla_cpu_multi_thread_eigen=false"
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -71,6 +75,22 @@ def _map_limit():
 
 _LIMIT = _map_limit()
 _START = pytest.StashKey[tuple]()
+
+
+# The files that take longest, longest first (seconds of a clean-clone run at the level-0
+# compile, 2 cores: the notebooks ~470, the free-form scan ~190 (alone) with one GLS round, the
+# other scans ~300, the inverse solver's ~400, the gradients' ~300, ...). The xdist workers
+# take whole files in collection order (--no-loadscope-reorder; xdist's own order, by the
+# number of tests, started the notebooks and the scans last, and one worker ran them alone
+# while the other idled): the longest first, so that the short ones even out the end.
+HEAVY_FIRST = ("test_notebooks.py", "test_inverse.py", "test_scan_free_form.py",
+               "test_scan.py", "test_gradients.py", "test_noise.py", "test_scenario.py",
+               "test_cli.py", "test_sweep.py", "test_dynamics.py", "test_line.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: files keep theirs
 
 
 @pytest.hookimpl(tryfirst=True)
