@@ -358,7 +358,7 @@ def _loss(p, passes, profile):
 @jax.jit
 def _grid_losses(P, passes, profile):
     """Losses (n,) of the multi-start points ``P`` (n, n_params), one vmap batch, each at
-    its best settlement scale, and those scales (n,).
+    its best settlement scale, those scales (n,), and the losses at ``P`` as given (n,).
 
     The response is close to linear in the settlement's size, so each start is
     also judged at the scale c that minimises the loss of c x its prediction
@@ -378,9 +378,27 @@ def _grid_losses(P, passes, profile):
         b = sum(wi * mi @ mi for wi, mi in zip(w, m)) + profile.penalty(p)
         yy = sum(wi * d.measured @ d.measured for wi, d in zip(w, passes))
         c = jnp.clip(a / b, *_SCALES) if can_scale else jnp.ones_like(a)
-        return yy - 2.0 * c * a + c**2 * b, c
+        return yy - 2.0 * c * a + c**2 * b, c, yy - 2.0 * a + b
 
     return jax.vmap(one)(P)
+
+
+def _scaled_starts(P, passes, profile, key):
+    """The multi-start points ``P`` each at its best scale (``_grid_losses``) and their
+    losses there, evaluated exactly.
+
+    The scale is judged as if the response were linear in the settlement's size; several
+    times the grid's amplitude it is not (a short wave at the coarse preset was judged
+    best at 5.5 times, where its true loss was 17 times the judged one, and the fit from it
+    ran to a 0.58 m "settlement" that unloads the wheels). A second batch of the same
+    shape, the same compiled program, evaluates every scaled start as it is."""
+    loss, scale, _ = (np.asarray(v) for v in _grid_losses(jnp.asarray(P), passes,
+                                                         profile=key))
+    if not hasattr(profile, "scaled"):
+        return P, loss
+    S = np.stack([np.asarray(profile.scaled(p, c)) for p, c in zip(P, scale)])
+    _, _, exact = _grid_losses(jnp.asarray(S), passes, profile=key)
+    return S, np.asarray(exact)
 
 
 _SCALES = (0.1, 10.0)  # the multi-start's settlement scales: a tenth to ten times the grid's
@@ -453,7 +471,8 @@ class FitResult:
     grid: Float[np.ndarray, "n_starts n_params"]
     """Multi-start points."""
     grid_loss: Float[np.ndarray, " n_starts"]
-    """The starts' losses."""
+    """Each start's loss at its best settlement scale (the start the fit takes is the
+    lowest, so scaled)."""
     history: tuple
     """((iteration, phase, loss, max |grad|), ...) at the point each step left."""
     predicted: Float[np.ndarray, " n_samples"] | tuple
@@ -960,20 +979,16 @@ def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam
         screened, changed = _screening(passes, data, screen)
         at = f" at the {screen!r} resolution" if changed else ""
         say(f"multi-start: {P.shape[0]} starts in one vmap batch{at}")
-        grid_loss, scale = (np.asarray(v) for v in
-                            _grid_losses(jnp.asarray(P), screened, profile=key))
+        S, grid_loss = _scaled_starts(P, screened, profile, key)
         if at and not np.any(np.isfinite(grid_loss)):
             say("  every screening loss is non-finite: evaluating the starts at the passes' "
                 "own resolution")
-            grid_loss, scale = (np.asarray(v) for v in
-                                _grid_losses(jnp.asarray(P), data, profile=key))
+            S, grid_loss = _scaled_starts(P, data, profile, key)
         if not np.any(np.isfinite(grid_loss)):
             raise FloatingPointError("every multi-start loss is non-finite")
         best = int(np.nanargmin(grid_loss))
-        p0 = P[best] if scale[best] == 1.0 else np.asarray(profile.scaled(P[best],
-                                                                          scale[best]))
-        say(f"  best start loss {grid_loss[best]:.4g} (x{scale[best]:.3g} the grid's "
-            f"settlement): {profile.describe(p0)}")
+        p0 = S[best]
+        say(f"  best start loss {grid_loss[best]:.4g} at its best scale: {profile.describe(p0)}")
     else:
         p0 = np.asarray(start, float)
         if p0.shape != (profile.n_params,):

@@ -466,7 +466,8 @@ def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
     """The two least-squares optimisers (Gauss-Newton with forward-mode Jacobians; optax's
     L-BFGS on reverse-mode gradients) minimise one loss: from one start they agree on the
     optimum. And the multi-start's scaled losses are the loss of c x each start's
-    prediction, computed directly, at the c that minimises it."""
+    prediction, computed directly, at the c that minimises it; the starts are then ranked
+    by their losses at those scales, computed directly."""
     truth = jt.CosineSettlement(0.010, 8.0, 37.0)
     rec = synthesize(truth, speed=SPEED, key=jax.random.PRNGKey(7), x0=X0, noise=0.05,
                      duration=0.5, **MODEL)
@@ -483,13 +484,22 @@ def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
 
     P = jnp.asarray([[0.008, 8.0, 37.0], [0.004, 9.0, 38.0], [0.012, 7.0, 36.0]])
     d = exp._data()
-    losses, scales = inverse._grid_losses(P, (d,), profile=inverse._profile_arg(profile))
+    key = inverse._profile_arg(profile)
+    losses, scales, as_given = inverse._grid_losses(P, (d,), profile=key)
     y = np.asarray(exp.measured)
-    for p, loss, c in zip(P, np.asarray(losses), np.asarray(scales)):
+    for p, loss, c, loss1 in zip(P, *(np.asarray(v) for v in (losses, scales, as_given))):
         m = np.asarray(inverse._predict(d, profile.settlement(p)))
         direct = [np.mean((k * m - y) ** 2) / np.mean(y**2) for k in (c, 1.05 * c, c / 1.05)]
         assert loss == pytest.approx(direct[0], rel=1e-9)
         assert direct[0] < min(direct[1:])
+        assert loss1 == pytest.approx(np.mean((m - y) ** 2) / np.mean(y**2), rel=1e-9)
+    # the fit ranks the starts by their exact losses at those scales, not the linear guess
+    S, exact = inverse._scaled_starts(np.asarray(P), (d,), profile, key)
+    np.testing.assert_allclose(S[:, 0], np.asarray(P)[:, 0] * np.asarray(scales), rtol=1e-12)
+    np.testing.assert_array_equal(S[:, 1:], np.asarray(P)[:, 1:])
+    for q, loss in zip(S, exact):
+        m = np.asarray(inverse._predict(d, profile.settlement(jnp.asarray(q))))
+        assert loss == pytest.approx(np.mean((m - y) ** 2) / np.mean(y**2), rel=1e-9)
 
 
 @pytest.mark.slow
