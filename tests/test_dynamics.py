@@ -90,6 +90,26 @@ def test_jit_matches_plain_call_and_smooth_matches_exact():
                                rtol=0.005)
 
 
+def test_the_plain_call_s_condensed_initial_state_is_the_traced_one_s():
+    """A plain ``simulate`` solves the modal static state condensed onto the base modes from
+    full contact; traced and vmapped runs keep the flexibility-started full solve (the
+    condensation deadlocked jaxlib's CPU runtime under vmap). Both give one state and a
+    converged contact iteration: over the paper's settlement with the car beside it, and
+    with a wheelset over a deeper, shorter one under the smooth law."""
+    from jaxtrack.dynamics import _initial_state
+
+    for scenario in (jt.Scenario(TRACK, VEHICLE, SETTLED),
+                     jt.Scenario(TRACK, VEHICLE, jt.CosineSettlement(0.015, 8.0, 70.0), x0=66.0,
+                                 contact=jt.SmoothContact(1e-6))):
+        scenario = scenario.replace(hertz=scenario.wheel_rail)
+        modes = TRACK.default_modes()
+        (a, ra), (b, rb) = (_initial_state(scenario, modes=modes, condensed=c)
+                            for c in (True, False))
+        assert int(ra) == int(rb) == 0
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0,
+                                   atol=1e-11 * float(jnp.max(jnp.abs(b))))
+
+
 def test_time_step_past_stability_limit_is_refused():
     with pytest.raises(ValueError, match=r"dt = 0.0005 s is past the stability limit .* dt must lie in \(0, 0.000"):
         run(TRACK, VEHICLE, SETTLED, dt=5e-4, duration=0.05)
@@ -118,6 +138,40 @@ def test_the_highest_mode_is_the_full_eigendecomposition_s():
         w2, u = _highest_mode(A)
         ref, vecs = np.linalg.eigh(A)
         assert abs(w2 - ref[-1]) < 1e-12 * ref[-1] and abs(abs(u @ vecs[:, -1]) - 1) < 1e-12
+
+
+def test_the_time_step_check_s_top_mode_is_the_dense_linearisation_s(monkeypatch):
+    """The time-step check's matrix-free Lanczos iteration (JVP products with the
+    linearised model, no Jacobian formed) gives the highest frequency and its damping ratio
+    that the full Jacobians and numpy's dense ``eigh`` give: the paper's model standing on
+    the settled track, contact lost over the basin. Too few steps to converge, it falls
+    back to the dense way, with the same answer."""
+    from jaxtrack import dynamics
+    from jaxtrack.dynamics import _initial_state, _linearised, _top_mode, check_time_step
+    from jaxtrack.integrator import zhai_stability_limit
+
+    scenario = jt.Scenario(TRACK, VEHICLE, SETTLED)
+    scenario = scenario.replace(hertz=scenario.wheel_rail)
+    modes = TRACK.default_modes()
+    X0, _ = _initial_state(scenario, modes=modes)
+    K, C, m, _ = (np.asarray(a) for a in _linearised(scenario, X0, modes=modes))
+    s = 1.0 / np.sqrt(m)
+    Ks, Cs = (s[:, None] * A * s[None, :] for A in (K, C))
+    lam, vecs = np.linalg.eigh(0.5 * (Ks + Ks.T))
+    w_ref, top = np.sqrt(lam[-1]), vecs[:, -1]
+    zeta_ref = float(top @ Cs @ top) / (2.0 * w_ref)
+    w_max, zeta, dt_max = check_time_step(scenario, modes=modes, dt=1e-4, X0=X0)
+    assert w_max == pytest.approx(w_ref, rel=1e-10)
+    assert zeta == pytest.approx(zeta_ref, rel=1e-6)
+    assert dt_max == pytest.approx(zhai_stability_limit(zeta_ref) / w_ref, rel=1e-6)
+    # and it is the Lanczos result, converged, not the dense fallback's
+    w2, _, residual = (float(v) for v in _top_mode(scenario, X0, modes=modes, steps=80))
+    assert residual <= 1e-8 * w2 and w2 == pytest.approx(lam[-1], rel=1e-10)
+    monkeypatch.setattr(dynamics, "LANCZOS_STEPS", 3)
+    w2, _, residual = (float(v) for v in _top_mode(scenario, X0, modes=modes, steps=3))
+    assert residual > 1e-8 * w2
+    again = check_time_step(scenario, modes=modes, dt=1e-4, X0=X0)
+    np.testing.assert_allclose(again, (w_max, zeta, dt_max), rtol=1e-8)
 
 
 def test_bad_dynamic_input():
