@@ -13,7 +13,9 @@ alternating pairs of processes: the ratio printed is of each one's best run, wit
 the range of the pairs' own ratios beside it. The numpy
 baseline reuses the model's assembled matrices (same modes, same spring laws, same
 integrator) and loops over steps in Python; it is timed over --numpy-steps steps and
-compared per step. Also prints peak memory. XLA's CPU runtime is sensitive to
+compared per step. A user's repeated plain ``simulate()`` (initial state, time-step
+check, run) is timed against the compiled run, alternated, best and median of
+``REPEATS``. Also prints peak memory. XLA's CPU runtime is sensitive to
 threading for scans of small kernels: the run is repeated with Eigen's
 multithreading off.
 
@@ -38,6 +40,7 @@ FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 # the last commit before the step was sped up (stored shape matrices, angle-addition
 # wheel sines, mirrored sine halves)
 BASELINE = "07676fe"
+REPEATS = 7  # plain simulate() calls, each after a compiled run
 
 
 def measure(numpy_steps):
@@ -69,13 +72,22 @@ def measure(numpy_steps):
         times.append(time.perf_counter() - t0)
     fwd = min(times)
     n_steps = r.t.size
-    # the whole plain call: initial state, time-step check and run
-    jt.simulate(jt.Scenario(track, vehicle, s)).wheel_force.block_until_ready()
-    t0 = time.perf_counter()
-    jt.simulate(jt.Scenario(track, vehicle, s)).wheel_force.block_until_ready()
-    end_to_end = time.perf_counter() - t0
+    # a user's repeated plain call (initial state, time-step check, run) against the
+    # compiled run, alternated so that the machine's drift falls on both alike
+    plain = jt.Scenario(track, vehicle, s)
+    jt.simulate(plain).wheel_force.block_until_ready()
+    calls, runs = [], []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        compiled(scenario, X0, init_result).wheel_force.block_until_ready()
+        runs.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        jt.simulate(plain).wheel_force.block_until_ready()
+        calls.append(time.perf_counter() - t0)
+    end_to_end = min(calls)
 
     res = dict(compile=compile_s, fwd=fwd, end_to_end=end_to_end, steps=int(n_steps),
+               repeated=[min(calls) / min(runs), float(np.median(calls) / np.median(runs))],
                temp=None if mem is None else int(mem.temp_size_in_bytes),
                wheel_force=np.asarray(r.wheel_force)[::500].tolist())
     if numpy_steps == 0:
@@ -251,6 +263,9 @@ def main():
         print(f"  compile                 {r['compile']:8.2f} s")
         print(f"  forward, {r['steps']} steps    {r['fwd']:8.3f} s   ({r['steps'] / r['fwd']:,.0f} steps/s)")
         print(f"  simulate() end to end   {r['end_to_end']:8.3f} s   (+ initial state and dt check)")
+        best, median = runs[0]["repeated"]
+        print(f"  repeated simulate()     {best:8.2f}x the compiled run (best of {REPEATS}; "
+              f"median {median:.2f}x)")
         if "per_step_np" in r:
             print(f"  numpy, same algorithm   {1e6 * r['per_step_np']:8.1f} us/step over "
                   f"{args.numpy_steps} steps")
