@@ -604,20 +604,24 @@ class _Model:
         xw = self.wheel_x(0)
         return self._modal_static(self.tm.rail_shapes_at(xw), jnp.zeros_like(xw), g_start)
 
+    def _without_subgrade(self, wheel_shapes, p0):
+        """``(K, rhs0)``: the modal track's equations at rest without the subgrade springs,
+        K q = rhs0 (the rest is affine in q: gravity, wheel loads, fasteners, mortar)."""
+        tm, zero = self.tm, jnp.zeros(self.n_track)
+
+        def linear_part(q):
+            forces = tm.without_subgrade(tm.forces(q, zero, self.z0, self.contact))
+            return tm.accelerations(q, forces, wheel_shapes, p0)
+
+        return -jax.jacfwd(linear_part)(zero), linear_part(zero)
+
     def _modal_static(self, wheel_shapes, p0, g_start, max_iter=50):
         """Solve K q + Phi_b^T F3(q) = gravity + wheel loads on the modal track (V = 0).
 
         Returns the modal track state and the ``RESULTS`` code of the contact iteration.
         """
         tm = self.tm
-        zero = jnp.zeros(self.n_track)
-
-        def linear_part(q):  # everything but the subgrade springs
-            forces = tm.without_subgrade(tm.forces(q, zero, self.z0, self.contact))
-            return tm.accelerations(q, forces, wheel_shapes, p0)
-
-        rhs0 = linear_part(zero)
-        K = -jax.jacfwd(linear_part)(zero)  # the linear part is affine in q
+        K, rhs0 = self._without_subgrade(wheel_shapes, p0)
         sub = tm.subgrade
 
         def step(g, params):
@@ -649,14 +653,7 @@ class _Model:
         Returns the modal track state and the ``RESULTS`` code of the contact iteration.
         """
         tm = self.tm
-        zero = jnp.zeros(self.n_track)
-
-        def linear_part(q):  # everything but the subgrade springs
-            forces = tm.without_subgrade(tm.forces(q, zero, self.z0, self.contact))
-            return tm.accelerations(q, forces, wheel_shapes, p0)
-
-        rhs0 = linear_part(zero)
-        K = -jax.jacfwd(linear_part)(zero)  # the linear part is affine in q
+        K, rhs0 = self._without_subgrade(wheel_shapes, p0)
         # The subgrade springs, which the contact iteration changes, act on the subgrade
         # layer's modes alone: the other modes are eliminated once (their block solved for
         # the coupling and the load), and each iteration solves the subgrade layer's Schur
