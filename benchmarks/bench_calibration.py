@@ -13,7 +13,7 @@ body's slow, overdamped bounce mode decays by e^-1 in about 0.36 s), sampled at
 500 Hz, plus white noise of 5 % of the clean signal's RMS. The records are made in
 one vmap batch.
 
-Fits: the library's generalised least-squares solver (``inverse._gls_solver``,
+Fits: the library's generalised least-squares solver (``solvers.gls_solver``,
 Levenberg-Marquardt on the whitened residual, smooth-contact model) in vmap
 batches over the records, from a start 20 % off in amplitude, 15 % in wavelength
 and 1 m in centre (the multi-start search that ``fit`` runs first is not what is
@@ -53,9 +53,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxtrack as jt
-from jaxtrack import inverse
-from jaxtrack.inverse import Experiment, gauss_newton_covariance
-from jaxtrack.noise import noise_model_for
+from jaxtrack.inference import fitting, solvers
+from jaxtrack.inference.covariance import gauss_newton_covariance
+from jaxtrack.inference.experiment import Experiment
+from jaxtrack.inference.noise import noise_model_for
 from jaxtrack.record import Record
 from jaxtrack.resolution import model_resolution
 
@@ -69,7 +70,7 @@ WINDOW = (27.0, 66.0)
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=12, help="records per shape (default 12)")
-    ap.add_argument("--lm-steps", type=int, default=inverse.DEFAULT_LM_STEPS)
+    ap.add_argument("--lm-steps", type=int, default=fitting.DEFAULT_LM_STEPS)
     ap.add_argument("--lead-in-m", type=float, default=100.0)
     ap.add_argument("--passes", default="1,2,4", help="pass counts of the joint fits")
     ap.add_argument("--shapes", default=",".join(f"{1e3 * a:g}/{w:g}" for a, w in SHAPES),
@@ -114,7 +115,7 @@ def main():
             irr = jt.sample_irregularity(jax.random.PRNGKey(1000 + seed), track.x_start,
                                          track.x_end)
             m = Experiment(**{**maker.__dict__, "irregularity": irr})
-        clean = m._model(jt.CosineSettlement(p[0], p[1], p[2]))[n_lead:]
+        clean = m.predict(jt.CosineSettlement(p[0], p[1], p[2]))[n_lead:]
         sigma = NOISE * jnp.sqrt(jnp.mean(clean**2))
         return clean + sigma * jax.random.normal(jax.random.PRNGKey(seed), clean.shape)
 
@@ -134,7 +135,7 @@ def main():
     off = (np.array([0.8, 1.15, 1.0]), np.array([0.0, 0.0, 1.0])) if args.start == "off" else \
         (np.ones(3), np.zeros(3))
     starts = np.stack([profile.to_unconstrained(p * off[0] + off[1]) for p in truths])
-    solve = inverse._gls_solver(exp, profile, args.lm_steps)
+    solve = solvers.gls_solver(exp, profile, args.lm_steps)
     batch1 = jax.jit(jax.vmap(solve, in_axes=(0, (0,), (None,), (0,), None)))
 
     def batch(theta, meas, Ut, inv_sd, kappa):  # one pass per fit
@@ -149,7 +150,7 @@ def main():
     t0 = time.perf_counter()
     models = [None] * truths.shape[0]
     theta = theta_w
-    for _ in range(inverse.DEFAULT_GLS_ROUNDS):
+    for _ in range(fitting.DEFAULT_GLS_ROUNDS):
         P = np.asarray(jax.vmap(profile.to_physical)(theta))
         resid = np.stack([np.asarray(exp.predict(profile.settlement(jnp.asarray(p))))
                           for p in P]) - measured
@@ -230,12 +231,12 @@ def main():
         groups = sel[:sel.size // K * K].reshape(-1, K)
         if groups.size == 0:
             continue
-        joint = inverse._gls_solver((exp,) * K, profile, args.lm_steps)
+        joint = solvers.gls_solver((exp,) * K, profile, args.lm_steps)
         run = jax.jit(jax.vmap(joint, in_axes=(0, (0,) * K, (None,) * K, (0,) * K, None)))
         meas = tuple(jnp.asarray(measured[groups[:, j]]) for j in range(K))
         th0 = jnp.asarray(starts[groups[:, 0]])
         th, _ = run(th0, meas, (eye,) * K, (jnp.ones((groups.shape[0], n)),) * K, 1.0)
-        for _ in range(inverse.DEFAULT_GLS_ROUNDS):
+        for _ in range(fitting.DEFAULT_GLS_ROUNDS):
             P = np.asarray(jax.vmap(profile.to_physical)(th))
             ms = [[base.estimate(np.asarray(exp.predict(profile.settlement(jnp.asarray(P[g]))))
                                  - measured[groups[g, j]]) for j in range(K)]

@@ -27,9 +27,10 @@ import numpy as np
 from _baseline import run_at
 
 import jaxtrack as jt
-from jaxtrack import inverse
-from jaxtrack.inverse import Experiment, fit, synthesize
-from jaxtrack.profiles import CosineProfile, FreeProfile
+from jaxtrack.inference import experiment, solvers
+from jaxtrack.inference.experiment import Experiment, synthesize
+from jaxtrack.inference.fitting import fit
+from jaxtrack.inference.profiles import CosineProfile, FreeProfile
 from jaxtrack.resolution import RESOLUTIONS
 
 # the last commit whose fits built closures over their records (recompiled per record)
@@ -105,7 +106,7 @@ def main():
     print(f"{args.resolution}: {rec.n} samples, {rec.elapsed[-1]:.3f} s of travel, {modes}")
 
     # one forward evaluation of the loss, and the multi-start batch against a loop
-    loss_p = inverse._loss_fn(exp, profile)
+    loss_p = experiment.loss_fn(exp, profile)
     single = jax.jit(loss_p)
     P = jnp.asarray(profile.grid())
     _, t_compile1 = _timed(single, P[0])
@@ -127,15 +128,15 @@ def main():
           f"batch {t_batch / P.shape[0]:.3f} s/start: ratio {t_batch / P.shape[0] / t_loop:.2f} "
           f"(batch compile {t_compile_b:.1f} s)")
 
-    data, key = (exp._data(),), inverse._profile_arg(profile)
-    _, t_compile_j = _timed(lambda th: inverse._jacobian(th, data, profile=key), theta)
-    _, t_jac = _timed(lambda th: inverse._jacobian(th, data, profile=key), theta)
+    data, key = (exp.as_pass(),), solvers.profile_arg(profile)
+    _, t_compile_j = _timed(lambda th: solvers.jacobian(th, data, profile=key), theta)
+    _, t_jac = _timed(lambda th: solvers.jacobian(th, data, profile=key), theta)
     print(f"Jacobian ({profile.n_params} forward-mode columns) {t_jac:.3f} s = "
           f"{t_jac / t_one:.1f} forward runs (compile {t_compile_j:.1f} s)")
 
     # whole fits by each optimiser, Jacobian evaluations counted as they run
     count = [0]
-    original = inverse._jacobian
+    original = solvers.jacobian
 
     def counting(theta_, passes, profile):
         count[0] += 1
@@ -154,7 +155,7 @@ def main():
              (f"free form, {free.n_params} nodes, from level", exp2, free,
               dict(start=np.zeros(free.n_params))))
     x = np.linspace(*free.window, 1001)
-    inverse._jacobian = counting
+    solvers.jacobian = counting
     try:
         for name, e, prof, kw in cases:
             seconds = {}
@@ -174,7 +175,7 @@ def main():
                       f"data loss {r.data_loss:.4g}; {found}")
             print(f"  lm / lbfgs time: {seconds['lm'] / seconds['lbfgs']:.2f}")
     finally:
-        inverse._jacobian = original
+        solvers.jacobian = original
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 

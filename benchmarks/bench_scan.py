@@ -31,12 +31,13 @@ import jax
 import numpy as np
 
 import jaxtrack as jt
-from jaxtrack.inverse import Experiment, fit
+from jaxtrack.inference.experiment import Experiment
+from jaxtrack.inference.fitting import fit
+from jaxtrack.inference.profiles import CosineProfile
 from jaxtrack.line import simulate_line, synthesize_line
-from jaxtrack.profiles import CosineProfile
 from jaxtrack.resolution import model_resolution
 
-sc = importlib.import_module("jaxtrack.scan")  # the module; jaxtrack.scan is its function
+sc = importlib.import_module("jaxtrack.inference.scan")
 _COMPILE = []
 
 

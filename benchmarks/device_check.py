@@ -92,9 +92,9 @@ def item_grad(jt):
 def item_scan(jt, km):
     import jax
 
+    from jaxtrack.inference.scan import SCAN_SLABS
     from jaxtrack.line import synthesize_line
     from jaxtrack.resolution import model_resolution
-    from jaxtrack.scan import SCAN_SLABS
 
     seg_modes, dt = model_resolution(jt.Track(), "coarse")
     track = jt.Track(n_slabs=SCAN_SLABS)

@@ -19,10 +19,10 @@ _MODULES = {
     "check_time_step": "dynamics",
     "simulate": "dynamics",
     "RESULTS": "fixed_point",
-    "Experiment": "inverse",
-    "FitResult": "inverse",
-    "fit": "inverse",
-    "synthesize": "inverse",
+    "Experiment": "inference.experiment",
+    "FitResult": "inference.fitting",
+    "fit": "inference.fitting",
+    "synthesize": "inference.experiment",
     "Irregularity": "irregularity",
     "IrregularitySum": "irregularity",
     "sample_irregularity": "irregularity",
@@ -30,14 +30,14 @@ _MODULES = {
     "simulate_line": "line",
     "synthesize_line": "line",
     "ModeCounts": "modal",
-    "NoiseModel": "noise",
-    "CosineProfile": "profiles",
-    "FreeProfile": "profiles",
+    "NoiseModel": "inference.noise",
+    "CosineProfile": "inference.profiles",
+    "FreeProfile": "inference.profiles",
     "Record": "record",
     "read_record": "record",
     "write_record": "record",
-    "ScanResult": "scan",
-    "scan": "scan",
+    "ScanResult": "inference.scan",
+    "scan": "inference.scan",
     "Scenario": "scenario",
     "CosineSettlement": "settlement",
     "FreeFormSettlement": "settlement",
@@ -65,14 +65,15 @@ if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
     from .contact import ExactContact, SmoothContact
     from .dynamics import DynamicResult, check_time_step, simulate
     from .fixed_point import RESULTS
-    from .inverse import Experiment, FitResult, fit, synthesize
+    from .inference.experiment import Experiment, synthesize
+    from .inference.fitting import FitResult, fit
+    from .inference.noise import NoiseModel
+    from .inference.profiles import CosineProfile, FreeProfile
+    from .inference.scan import ScanResult, scan
     from .irregularity import Irregularity, IrregularitySum, sample_irregularity
     from .line import LineResult, simulate_line, synthesize_line
     from .modal import ModeCounts
-    from .noise import NoiseModel
-    from .profiles import CosineProfile, FreeProfile
     from .record import Record, read_record, write_record
-    from .scan import ScanResult, scan
     from .scenario import Scenario
     from .settlement import (
         CosineSettlement,
@@ -103,9 +104,9 @@ def __dir__():
 
 
 class _Package(types.ModuleType):
-    """The package, whose functions ``scan`` and ``sweep`` keep their names when their
-    modules of the same names are imported (Python sets an imported submodule as an
-    attribute of its package; ``importlib.import_module("jaxtrack.scan")`` is the module)."""
+    """The package, whose function ``sweep`` keeps its name when its module of the same
+    name is imported (Python sets an imported submodule as an attribute of its package;
+    ``importlib.import_module("jaxtrack.sweep")`` is the module)."""
 
     def __setattr__(self, name, value):
         if isinstance(value, types.ModuleType) and _MODULES.get(name) == name:

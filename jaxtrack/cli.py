@@ -495,7 +495,7 @@ def _synth_line(args, settlement, track, modes, dt, contact, key_irr, key_noise)
 
 def _synth_section(args, settlement, track, modes, dt, contact, key_irr, key_noise):
     from . import sample_irregularity
-    from .inverse import synthesize
+    from .inference.experiment import synthesize
 
     irregularity = None
     if args.irregularity == "chinese-hsr":
@@ -536,8 +536,9 @@ def _speeds(exp) -> str:
 def _cmd_fit(args) -> int:
     from .contact import SmoothContact
     from .dynamics import DEFAULT_SPEED, DEFAULT_X0
-    from .inverse import Experiment, fit
-    from .profiles import CosineProfile, FreeProfile
+    from .inference.experiment import Experiment
+    from .inference.fitting import fit
+    from .inference.profiles import CosineProfile, FreeProfile
     from .record import read_record
     from .summary import write_fit
 
@@ -626,8 +627,8 @@ def _cmd_scan(args) -> int:
     import jax
 
     from .contact import SmoothContact
+    from .inference.scan import scan
     from .record import read_record
-    from .scan import scan
     from .summary import write_scan
 
     track, modes, dt = _model(args)
@@ -701,7 +702,7 @@ def _sweep_args(p):
 
 def _synth_args(p):
     from .dynamics import DEFAULT_SPEED, DEFAULT_X0
-    from .inverse import DEFAULT_RATE
+    from .inference.experiment import DEFAULT_RATE
 
     paper = _paper()
     p.add_argument("--amplitude-mm", default=f"{1e3 * paper['amplitude']:g}",
@@ -746,8 +747,12 @@ def _synth_args(p):
 
 def _fit_args(p):
     from .dynamics import DEFAULT_SPEED, DEFAULT_X0
-    from .inverse import DEFAULT_ADAM_STEPS, DEFAULT_MAX_ITER, NOISE_MODELS
-    from .profiles import DEFAULT_NODE_SPACING, DEFAULT_SMOOTHNESS, DEFAULT_WAVELENGTH_RANGE
+    from .inference.fitting import DEFAULT_ADAM_STEPS, DEFAULT_MAX_ITER, NOISE_MODELS
+    from .inference.profiles import (
+        DEFAULT_NODE_SPACING,
+        DEFAULT_SMOOTHNESS,
+        DEFAULT_WAVELENGTH_RANGE,
+    )
 
     p.add_argument("record", nargs="+",
                    help="CSV with time_s, carbody_acc_m_s2 [, position_m]; several: passes over "
@@ -798,7 +803,7 @@ def _fit_args(p):
 
 
 def _scan_args(p):
-    from .scan import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE, SCAN_SLABS
+    from .inference.scan import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE, SCAN_SLABS
 
     p.add_argument("record", help="CSV with time_s, carbody_acc_m_s2 and position_m (required "
                                   "here), uniformly sampled, any length")

@@ -65,7 +65,7 @@ DEFAULT_HOP = 0.25  # s between re-layings: 21 m at 300 km/h
 DEFAULT_BEHIND = 30.0  # m
 DEFAULT_AHEAD = 40.0  # m
 # A synthetic line record starts this far into its run: the vehicle's start from rest on an
-# irregular rail is a transient of the size of the irregularity response (inverse.synthesize).
+# irregular rail is a transient of the size of the irregularity response (experiment.synthesize).
 DEFAULT_LEAD_IN = 100.0  # m
 
 
@@ -440,7 +440,7 @@ def synthesize_line(settlement: AbstractSettlement, *, speed: float | None = Non
     ``irregularity`` (in line coordinates) must cover ``line_reach`` of the run; or
     ``irregularity_key`` (a PRNG key) samples the Chinese high-speed PSD
     (``sample_irregularity``) over exactly that. ``rate`` (Hz) must divide the step
-    rate ``1/dt``; noise as in ``inverse.synthesize`` (a fraction of the clean
+    rate ``1/dt``; noise as in ``experiment.synthesize`` (a fraction of the clean
     signal's RMS). The record has positions (``position_m``: the leading wheelset).
 
     Args:

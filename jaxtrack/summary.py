@@ -191,7 +191,7 @@ def leading_wheel_summary(result) -> dict:
 
 def profile_name(profile) -> str:
     """The CLI's name of a fit profile: ``cosine``, ``cosines:K`` or ``free``."""
-    from .profiles import FreeProfile
+    from .inference.profiles import FreeProfile
 
     if isinstance(profile, FreeProfile):
         return "free"
@@ -200,7 +200,7 @@ def profile_name(profile) -> str:
 
 def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
     """The numbers of ``fit.json``: mm and m; an undetermined standard deviation is None."""
-    from .profiles import FreeProfile
+    from .inference.profiles import FreeProfile
 
     window = result.profile.window
     summary = {}
@@ -278,7 +278,7 @@ def _noise_summary(result) -> dict:
 
 
 def _is_free(profile):
-    from .profiles import FreeProfile
+    from .inference.profiles import FreeProfile
 
     return isinstance(profile, FreeProfile)
 
@@ -289,8 +289,8 @@ def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3") -> di
     import json
     import pathlib
 
+    from .inference.profiles import FreeProfile
     from .plotting import plot_fit_acceleration, plot_fit_profile
-    from .profiles import FreeProfile
 
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -148,8 +148,8 @@ def test_fit_command_passes_basin_starts_for_one_cosine_under_correlated_noise(
         tmp_path, monkeypatch):
     """Which fits get CosineProfile.basin_starts as their GLS starts: one cosine with the
     correlated noise model (the default), not white noise, several cosines or the free form
-    (inverse.fit replaced: only its arguments are looked at)."""
-    from jaxtrack import inverse
+    (fit replaced: only its arguments are looked at)."""
+    from jaxtrack.inference import fitting
 
     record = tmp_path / "measured.csv"
     t = np.arange(1000) / 2000.0  # 0.5 s: every wheelset crosses ~20 m
@@ -164,7 +164,7 @@ def test_fit_command_passes_basin_starts_for_one_cosine_under_correlated_noise(
     def spy(exp, profile, **kw):
         raise Called(profile, kw.get("gls_starts"))
 
-    monkeypatch.setattr(inverse, "fit", spy)
+    monkeypatch.setattr(fitting, "fit", spy)
     for extra, wanted in (([], True), (["--noise", "white"], False),
                           (["--profile", "cosines:2"], False), (["--profile", "free"], False)):
         with pytest.raises(Called) as got:
@@ -266,9 +266,9 @@ for argv in (["--help"], ["no-such-command"]):
         pass
 assert "jax" not in sys.modules, "JAX imported"
 import importlib
-import jaxtrack.scan, jaxtrack.sweep
+import jaxtrack.inference.scan, jaxtrack.sweep
 assert callable(jt.scan) and callable(jt.sweep) and callable(jt.simulate)
-assert importlib.import_module("jaxtrack.scan").__name__ == "jaxtrack.scan"
+assert importlib.import_module("jaxtrack.sweep").__name__ == "jaxtrack.sweep"
 assert set(jt.__all__) <= set(dir(jt))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -55,7 +55,7 @@ def test_the_fast_lane_runs_a_test_of_every_test_file():
 def test_line_and_scan_defaults_are_documented():
     import importlib
 
-    line, scan = (importlib.import_module(f"jaxtrack.{m}") for m in ("line", "scan"))
+    line, scan = (importlib.import_module(f"jaxtrack.{m}") for m in ("line", "inference.scan"))
     for mod, names in ((line, ("DEFAULT_HOP", "DEFAULT_BEHIND", "DEFAULT_AHEAD", "DEFAULT_LEAD_IN")),
                        (scan, ("TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "DEFAULT_WAVELENGTHS",
                                "SPEED_BIN", "NOISE_SPEED_BIN", "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM",
@@ -68,16 +68,17 @@ def test_line_and_scan_defaults_are_documented():
 
 
 def test_inverse_defaults_are_documented():
-    from jaxtrack import inverse, noise, profiles, record
+    from jaxtrack import record
+    from jaxtrack.inference import experiment, fitting, noise, profiles, solvers
 
     for mod, name in ((profiles, "DEFAULT_WAVELENGTH_RANGE"), (profiles, "DEFAULT_NODE_SPACING"),
-                      (profiles, "DEFAULT_SMOOTHNESS"), (inverse, "DEFAULT_RATE"),
+                      (profiles, "DEFAULT_SMOOTHNESS"), (experiment, "DEFAULT_RATE"),
                       (record, "MIN_SAMPLES"), (record, "MAX_POSITION_DEVIATION"),
                       (noise, "DEFAULT_IRREGULARITY_WAVELENGTHS"), (noise, "DEFAULT_N_FREQ"),
                       (noise, "SPEED_RANGE_STEP"),
-                      (inverse, "DEFAULT_GLS_ROUNDS"), (inverse, "DEFAULT_LM_STEPS"),
-                      (profiles, "DEFAULT_GRID_AMPLITUDES"), (inverse, "START_DAMPING"),
-                      (inverse, "BACKTRACK"), (profiles, "BASIN_SCALES"),
+                      (fitting, "DEFAULT_GLS_ROUNDS"), (fitting, "DEFAULT_LM_STEPS"),
+                      (profiles, "DEFAULT_GRID_AMPLITUDES"), (fitting, "START_DAMPING"),
+                      (solvers, "BACKTRACK"), (profiles, "BASIN_SCALES"),
                       (profiles, "BASIN_OFFSETS")):
         assert hasattr(mod, name)
         assert f"{mod.__name__.split('.')[-1]}.{name}" in DOCS, name

@@ -13,17 +13,12 @@ import numpy as np
 import pytest
 
 import jaxtrack as jt
-from jaxtrack import inverse
-from jaxtrack.inverse import (
-    Experiment,
-    FitResult,
-    _bandpass,
-    fit,
-    gauss_newton_covariance,
-    synthesize,
-)
+from jaxtrack.inference import experiment, fitting, solvers
+from jaxtrack.inference.covariance import gauss_newton_covariance
+from jaxtrack.inference.experiment import Experiment, bandpass, synthesize
+from jaxtrack.inference.fitting import FitResult, fit
+from jaxtrack.inference.profiles import CosineProfile, FreeProfile
 from jaxtrack.modal import ModeCounts
-from jaxtrack.profiles import CosineProfile, FreeProfile
 from jaxtrack.record import MIN_SAMPLES, Record, read_record, write_record
 from jaxtrack.resolution import RESOLUTIONS
 from jaxtrack.summary import write_fit
@@ -223,7 +218,7 @@ def test_bandpass_keeps_the_band_only():
     rate, n = 500.0, 1000
     t = np.arange(n) / rate
     slow, fast = np.sin(2 * np.pi * 2.0 * t), np.sin(2 * np.pi * 50.0 * t)
-    out = np.asarray(_bandpass(jnp.asarray(slow + fast), rate, (0.0, 10.0)))
+    out = np.asarray(bandpass(jnp.asarray(slow + fast), rate, (0.0, 10.0)))
     np.testing.assert_allclose(out, slow, atol=1e-10)
 
 
@@ -389,7 +384,7 @@ def test_band_pass_residual_dof_is_the_rank_of_the_filter():
     rec = _record(n=120)
     exp = _experiment(rec, band=(2.0, 40.0))
     rate = (rec.n - 1) / rec.elapsed[-1]
-    F = np.stack([np.asarray(_bandpass(jnp.asarray(e), rate, exp.band)) for e in np.eye(rec.n)])
+    F = np.stack([np.asarray(bandpass(jnp.asarray(e), rate, exp.band)) for e in np.eye(rec.n)])
     assert exp.residual_dof == np.linalg.matrix_rank(F, tol=1e-9)
     assert _experiment(rec).residual_dof == rec.n
 
@@ -455,8 +450,8 @@ def test_passes_add_their_information():
     np.testing.assert_allclose(joint, np.linalg.inv(np.linalg.inv(ca) + np.linalg.inv(cb)),
                                rtol=1e-8)
     assert np.all(np.diag(joint) < np.minimum(np.diag(ca), np.diag(cb)))
-    loss = inverse._loss_fn((a, b), profile)
-    la, lb = inverse._loss_fn((a,), profile), inverse._loss_fn((b,), profile)
+    loss = experiment.loss_fn((a, b), profile)
+    la, lb = experiment.loss_fn((a,), profile), experiment.loss_fn((b,), profile)
     q = jnp.asarray(p * 1.05)
     assert float(loss(q)) == pytest.approx(0.5 * (float(la(q)) + float(lb(q))), rel=1e-12)
 
@@ -483,22 +478,22 @@ def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
         fit(exp, profile, method="newton", **kw)
 
     P = jnp.asarray([[0.008, 8.0, 37.0], [0.004, 9.0, 38.0], [0.012, 7.0, 36.0]])
-    d = exp._data()
-    key = inverse._profile_arg(profile)
-    losses, scales, as_given = inverse._grid_losses(P, (d,), profile=key)
+    d = exp.as_pass()
+    key = solvers.profile_arg(profile)
+    losses, scales, as_given = fitting._grid_losses(P, (d,), profile=key)
     y = np.asarray(exp.measured)
     for p, loss, c, loss1 in zip(P, *(np.asarray(v) for v in (losses, scales, as_given))):
-        m = np.asarray(inverse._predict(d, profile.settlement(p)))
+        m = np.asarray(experiment.predict(d, profile.settlement(p)))
         direct = [np.mean((k * m - y) ** 2) / np.mean(y**2) for k in (c, 1.05 * c, c / 1.05)]
         assert loss == pytest.approx(direct[0], rel=1e-9)
         assert direct[0] < min(direct[1:])
         assert loss1 == pytest.approx(np.mean((m - y) ** 2) / np.mean(y**2), rel=1e-9)
     # the fit ranks the starts by their exact losses at those scales, not the linear guess
-    S, exact = inverse._scaled_starts(np.asarray(P), (d,), profile, key)
+    S, exact = fitting._scaled_starts(np.asarray(P), (d,), profile, key)
     np.testing.assert_allclose(S[:, 0], np.asarray(P)[:, 0] * np.asarray(scales), rtol=1e-12)
     np.testing.assert_array_equal(S[:, 1:], np.asarray(P)[:, 1:])
     for q, loss in zip(S, exact):
-        m = np.asarray(inverse._predict(d, profile.settlement(jnp.asarray(q))))
+        m = np.asarray(experiment.predict(d, profile.settlement(jnp.asarray(q))))
         assert loss == pytest.approx(np.mean((m - y) ** 2) / np.mean(y**2), rel=1e-9)
 
 
@@ -536,7 +531,7 @@ def test_the_gls_stage_starts_from_the_lowest_of_the_given_starts():
 
 
 def test_basin_starts_scale_the_amplitude_and_move_the_centre_around_one_cosine():
-    from jaxtrack.profiles import BASIN_OFFSETS, BASIN_SCALES
+    from jaxtrack.inference.profiles import BASIN_OFFSETS, BASIN_SCALES
 
     p = np.array([0.008, 9.0, 40.0])
     P = CosineProfile(window=(30.0, 50.0)).basin_starts(p)
@@ -562,7 +557,7 @@ def test_a_second_record_with_the_same_layout_reuses_the_compiled_fit():
     compiles nothing new and keeps no new memory mappings of compiled code (each program
     keeps some 1 000, and a long scan that compiled per detection reached the kernel's
     vm.max_map_count and died in XLA's compiler), and its fit is its own."""
-    pieces = (inverse._grid_losses, inverse._jacobian)
+    pieces = (fitting._grid_losses, solvers.jacobian)
     small = dict(max_iter=3, gls_rounds=1, lm_steps=2, progress=None)
 
     def run(truth, seed, speed, window):

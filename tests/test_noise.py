@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import jaxtrack as jt
-from jaxtrack.inverse import levenberg_marquardt
-from jaxtrack.noise import NoiseModel, carbody_transfer, irregularity_response_psd
+from jaxtrack.inference.noise import NoiseModel, carbody_transfer, irregularity_response_psd
+from jaxtrack.inference.solvers import levenberg_marquardt
 from jaxtrack.resolution import model_resolution
 
 TRACK = jt.Track()
@@ -34,7 +34,7 @@ def test_a_drifting_record_s_mixture_spectrum_keeps_a_matched_filter_calibrated(
     middle. The spectrum at the middle speed alone lets the fastest stretch's response
     past its band edge and the moved wheel-distance notches through: at the end of a
     2.4 % range (the scan's former bins) the variance doubled."""
-    from jaxtrack.noise import _autocovariance, transfer_function
+    from jaxtrack.inference.noise import _autocovariance, transfer_function
 
     s = jt.Scenario(TRACK, jt.Vehicle(), contact=jt.SmoothContact())
     transfer = transfer_function(s, modes=COARSE)

@@ -14,8 +14,7 @@ import jaxtrack as jt
 from jaxtrack.cli import main
 from jaxtrack.summary import SCAN_COLUMNS
 
-# the module (jaxtrack.scan is its function, as jaxtrack.sweep is)
-sc = importlib.import_module("jaxtrack.scan")
+sc = importlib.import_module("jaxtrack.inference.scan")
 
 
 def test_correlation_is_every_window_dot_product():
@@ -119,7 +118,7 @@ def test_calibration_records_have_the_spectrum_s_covariance():
     covariances of 4000 records (one vmapped draw) against the spectrum's own
     autocovariance (``noise._autocovariance``) plus the white variance at lag 0, within 5
     standard errors."""
-    from jaxtrack.noise import _autocovariance
+    from jaxtrack.inference.noise import _autocovariance
 
     rate, length = 100.0, 128
     df = 0.01
@@ -175,7 +174,7 @@ def test_a_record_without_measurable_sensor_noise_is_refused():
     """The floor on the levels that ``ml_levels`` estimates: a window covariance with
     eigenvalues down to round-off; the sensor's share of the mean variance just under and
     at MIN_SENSOR_SHARE, and a record with no variance at all (0/0)."""
-    from jaxtrack.noise import ml_levels
+    from jaxtrack.inference.noise import ml_levels
 
     rec = jt.Record(time=np.arange(30) * 0.002, acc=np.arange(30.0), position=np.arange(30.0))
     lam = np.geomspace(1.0, 1e-16, 50)

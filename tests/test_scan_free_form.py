@@ -11,7 +11,7 @@ import pytest
 
 import jaxtrack as jt
 
-sc = importlib.import_module("jaxtrack.scan")
+sc = importlib.import_module("jaxtrack.inference.scan")
 
 
 def test_free_form_summary_and_its_standard_deviations():

@@ -60,7 +60,7 @@ def test_static_solve_takes_every_profile():
 
 def test_profiles_fill_in_the_settlement_interface():
     """Every profile is an AbstractSettlement with a section and its shortest feature."""
-    from jaxtrack.profiles import AbstractProfile, CosineProfile, FreeProfile
+    from jaxtrack.inference.profiles import AbstractProfile, CosineProfile, FreeProfile
 
     cos = jt.CosineSettlement(0.01, 8.0, 70.0)
     free = jt.FreeFormSettlement(jnp.zeros(9), start=60.0, stop=80.0)  # nodes 2 m apart

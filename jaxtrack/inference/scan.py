@@ -10,7 +10,7 @@ every sample. Four stages:
    (bins ``SPEED_BIN`` wide): one vmapped batch of runs, one compiled program,
    sharded over devices like ``sweep``. The track is invariant under moves by
    whole slabs, so one batch serves every window of the line.
-2. **Noise.** The correlated-noise model of ``jaxtrack.noise`` (the car-body
+2. **Noise.** The correlated-noise model of ``jaxtrack.inference.noise`` (the car-body
    response to the Chinese high-speed irregularity, linearised model, plus white
    sensor noise) on a window's samples, for each noise bin (``NOISE_SPEED_BIN``
    wide, finer than the templates'): its spectrum the mixture over the speeds its
@@ -31,7 +31,7 @@ every sample. Four stages:
    statistic along the line is the largest over the wavelengths; a window's
    settlement centre is ``LEAD`` ahead of its leading wheelset's first position.
    Detections are found greedily: the highest window above the threshold is
-   fitted (``inverse.fit``, cosine by default, correlated noise: honest
+   fitted (``fitting.fit``, cosine by default, correlated noise: honest
    uncertainties; on the record's samples around it, started from its template)
    and the fitted settlement's response over the window is taken out of the
    record; the windows it overlaps are evaluated again, until none is above.
@@ -82,10 +82,15 @@ import numpy as np
 from jax.sharding import PartitionSpec
 from jaxtyping import Float
 
-from ._pytree import check_range
-from .contact import SmoothContact
-from .dynamics import DEFAULT_DT, simulate
-from .fixed_point import RESULTS
+from .._pytree import check_range
+from ..contact import SmoothContact
+from ..dynamics import DEFAULT_DT, simulate
+from ..fixed_point import RESULTS
+from ..record import MAX_STEP_RATIO, Record
+from ..scenario import Scenario
+from ..settlement import CosineSettlement, FreeFormSettlement, SettlementSum, UniformSettlement
+from ..track import Track
+from ..vehicle import Vehicle
 from .noise import (
     NoiseModel,
     _autocovariance,
@@ -93,17 +98,12 @@ from .noise import (
     ml_levels,
     transfer_function,
 )
-from .record import MAX_STEP_RATIO, Record
-from .scenario import Scenario
-from .settlement import CosineSettlement, FreeFormSettlement, SettlementSum, UniformSettlement
-from .track import Track
-from .vehicle import Vehicle
 
 if TYPE_CHECKING:
-    from ._types import KeyLike
-    from .contact import ContactLaw
-    from .inverse import FitResult
-    from .modal import ModeCounts
+    from .._types import KeyLike
+    from ..contact import ContactLaw
+    from ..modal import ModeCounts
+    from .fitting import FitResult
 
 __all__ = ["ScanResult", "scan", "TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "SPEED_BIN",
            "DEFAULT_FALSE_ALARM_RATE", "DEFAULT_CALIBRATION_KM", "DEFAULT_WAVELENGTHS",
@@ -299,7 +299,7 @@ def _templates(speeds, wavelengths, *, track, vehicle, contact, sensor_offset, m
     """(B, G, n) the response to each template settlement: the run over it less the run over
     level track at the same speed (the fastener-passing ripple and the start, which the
     settlement-free model has too)."""
-    from .sweep import DEFAULT_MEMORY_BUDGET, _run_batched
+    from ..sweep import DEFAULT_MEMORY_BUDGET, _run_batched
 
     cases = np.array([(w, v, TEMPLATE_AMPLITUDE) for v in speeds for w in wavelengths]
                      + [(wavelengths[0], v, 0.0) for v in speeds])
@@ -852,7 +852,7 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
     """Fit one detection on the record's window around it, in the model track's coordinates:
     moved by whole slabs and cut to a whole number of ``FIT_QUANTUM`` samples, so that
     windows share a few layouts, each compiled once."""
-    from .inverse import fit
+    from .fitting import fit
     from .profiles import CosineProfile, FreeProfile
 
     centre, wave = row["centre_m"], row["wavelength_m"]
@@ -910,7 +910,7 @@ def _response(record, index, n, fitted, *, track, vehicle, modes, dt, contact, s
 def _window_experiment(record, first, n, shift, **model):
     """The ``Experiment`` of the record's samples ``first`` to ``first + n``, positions moved
     ``shift`` m (whole slabs) onto the model track."""
-    from .inverse import Experiment
+    from .experiment import Experiment
 
     k = first + np.arange(n)
     window = Record(time=record.time[k], acc=record.acc[k], position=record.position[k] - shift,

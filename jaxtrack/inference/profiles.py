@@ -26,9 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._pytree import check_range, pytree_dataclass, static
-from ._types import ArrayLike, RealArrayLike, RealScalarLike
-from .settlement import AbstractSettlement, CosineSettlement, FreeFormSettlement, SettlementSum
+from .._pytree import check_range, pytree_dataclass, static
+from .._types import ArrayLike, RealArrayLike, RealScalarLike
+from ..settlement import AbstractSettlement, CosineSettlement, FreeFormSettlement, SettlementSum
 
 __all__ = ["AbstractProfile", "CosineProfile", "FreeProfile", "DEFAULT_WAVELENGTH_RANGE", "DEFAULT_NODE_SPACING",
            "DEFAULT_SMOOTHNESS", "BASIN_SCALES", "BASIN_OFFSETS"]
@@ -39,7 +39,7 @@ DEFAULT_WAVELENGTH_RANGE = (3.0, 40.0)  # m
 # A scale of 10 mm puts theta = 0 near the amplitudes the paper studies.
 AMPLITUDE_SCALE = 0.010  # m
 # The multi-start grid's amplitude: the middle of the paper's 0-20 mm range. fit judges
-# each start at its best scale from a tenth to ten times this (inverse._grid_losses),
+# each start at its best scale from a tenth to ten times this (fitting._grid_losses),
 # so one value stands for the range. On the paper's example (docs/inverse.md)
 # 4 and 16 mm, at twice the cost, ranked the best three shapes the same; one amplitude
 # judged as given (unscaled) would have started at the wrong wavelength (14 m, not 8.5).
@@ -86,7 +86,7 @@ def _check_window(window):
 
 
 class AbstractProfile(abc.ABC):
-    """What ``inverse.fit`` needs of a fit profile over ``window`` (lo, hi) m.
+    """What ``fitting.fit`` needs of a fit profile over ``window`` (lo, hi) m.
 
     Physical parameters ``p`` (SI, ``n_params`` of them, named ``names``) map to
     a settlement (``settlement(p)``, a ``settlement.AbstractSettlement``) and,
@@ -235,7 +235,7 @@ class CosineProfile(AbstractProfile):
         x centre (evenly over the window). K cosines: the same amplitudes and
         wavelengths for all K, with the K centres spread evenly over the window and
         shifted together through n_centres offsets. ``fit`` judges each start at
-        its best scale (``inverse._grid_losses``), so one amplitude is enough.
+        its best scale (``fitting._grid_losses``), so one amplitude is enough.
         """
         lo, hi = _check_window(self.window)
         wl, wh = self.wavelength_bounds

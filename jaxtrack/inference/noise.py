@@ -38,9 +38,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._pytree import check_range
-from ._types import ArrayLike, RealArrayLike
-from .irregularity import chinese_hsr_psd
+from .._pytree import check_range
+from .._types import ArrayLike, RealArrayLike
+from ..irregularity import chinese_hsr_psd
 
 __all__ = ["NoiseModel", "carbody_transfer", "transfer_function", "irregularity_response_psd",
            "ml_levels",
@@ -74,7 +74,7 @@ def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0):
 def transfer_function(scenario, *, modes=None, sensor_offset=0.0):
     """``carbody_transfer`` as a function of the frequencies (Hz), the eigen-decomposition
     done once: the model is linearised standing, so it serves every speed."""
-    from .dynamics import _initial_state, _linearised
+    from ..dynamics import _initial_state, _linearised
 
     vehicle = scenario.vehicle
     if vehicle.n_cars is not None:
@@ -314,10 +314,10 @@ def ml_levels(c2, eigvals, *, counts=None, floor=1e-9):
 
 def noise_model_for(exp, *, wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
                     n_freq=DEFAULT_N_FREQ) -> NoiseModel:
-    """The noise model of an ``inverse.Experiment``'s record (hyperparameters at 1 and 0:
+    """The noise model of an ``experiment.Experiment``'s record (hyperparameters at 1 and 0:
     call ``estimate`` on a residual), for its vehicle, speed and sensor on the unsettled track."""
-    from .scenario import Scenario
-    from .settlement import UniformSettlement
+    from ..scenario import Scenario
+    from ..settlement import UniformSettlement
 
     if exp.band is not None:
         raise ValueError("the correlated noise model whitens the full record; it does not "

@@ -1,0 +1,439 @@
+"""The experiment: a measured record and the forward model it is compared with.
+
+``Experiment`` is the model on the record's time grid: settlement in, car-body
+acceleration at the sensor at the measured times out (optionally band-passed).
+``Pass`` is one experiment as the compiled fit sees it (data as leaves, layout as
+static fields); ``predict`` and ``loss`` are the forward model and the
+least-squares loss on passes; ``synthesize`` makes a record from the model, what a
+twin experiment fits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import TYPE_CHECKING
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._pytree import check_range, pytree_dataclass, static
+from ..contact import ExactContact, SmoothContact
+from ..dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, END_TOLERANCE, _travel, plan_run, simulate
+from ..fixed_point import RESULTS
+from ..modal import ModeCounts
+from ..record import Record, speed_range
+from ..scenario import Scenario
+from ..settlement import check_on_track
+from ..track import Track
+from ..vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from .._types import KeyLike, Profile, RealArrayLike
+    from ..contact import ContactLaw
+    from ..settlement import AbstractSettlement
+
+__all__ = ["DEFAULT_RATE", "Experiment", "synthesize"]
+
+DEFAULT_RATE = 500.0  # Hz, a common sampling rate of car-body accelerometers
+
+
+def bandpass(y, rate, band):
+    """Zero-phase brick-wall band-pass by FFT (linear in y, so exact gradients)."""
+    lo, hi = band
+    n = y.shape[-1]
+    f = np.fft.rfftfreq(n, 1.0 / rate)
+    keep = jnp.asarray((f >= lo) & (f <= hi), dtype=y.dtype)
+    return jnp.fft.irfft(jnp.fft.rfft(y - jnp.mean(y)) * keep, n)
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """A record and the model it is compared with.
+
+    ``sensor_offset`` (m, forward +) is where the accelerometer sits on the car
+    body relative to its centre (pitch adds ``offset * pitch acceleration``).
+    ``band`` (Hz) band-passes both series before they are compared; it needs a
+    uniformly sampled record. The model follows the record's smoothed positions
+    (``Record.kinematics``: speed, x0, acceleration and jerk at the first sample);
+    without positions it runs at the given constant speed. Build with
+    ``Experiment.from_record``.
+    """
+
+    record: Record
+    """The measured record the model is compared with."""
+    speed: float
+    """m/s, the leading wheelset's speed at the first sample."""
+    x0: float
+    """m, leading wheelset at the first sample."""
+    track: Track
+    """The model's track."""
+    vehicle: Vehicle
+    """The model's vehicle."""
+    modes: ModeCounts
+    """Its modal resolution."""
+    dt: float
+    """s, its time step."""
+    contact: ContactLaw
+    """Its subgrade law (a smooth one: the fit differentiates it)."""
+    sensor_offset: float = 0.0
+    """m, forward +: where the accelerometer sits on the car body relative to its centre (pitch
+    adds ``offset * pitch acceleration``)."""
+    band: tuple | None = None
+    """(lo, hi) Hz: both series are band-passed to it before they are compared (None: not
+    band-passed); it needs a uniformly sampled record."""
+    irregularity: Profile | None = None
+    """A known rail irregularity (m) the model runs over."""
+    acceleration: float = 0.0
+    """m/s^2 of the leading wheelset at the first sample."""
+    jerk: float = 0.0
+    """m/s^3, the rate of change of its acceleration."""
+
+    @classmethod
+    def from_record(cls, record, *, speed=None, x0=None, track=None, vehicle=None, modes=None,
+                    dt=DEFAULT_DT, contact=None, sensor_offset=0.0, band=None,
+                    irregularity=None, acceleration=None):
+        track = Track() if track is None else track
+        vehicle = Vehicle() if vehicle is None else vehicle
+        if not isinstance(vehicle, Vehicle):
+            raise ValueError("vehicle must be a single-car Vehicle: the record is one "
+                             f"accelerometer on one car body; got {type(vehicle).__name__}")
+        speed, x0, acc, jerk = record.kinematics(speed, x0)
+        if acceleration is not None:  # a record without positions: the given braking
+            if record.position is not None:
+                raise ValueError("acceleration comes from the record's position_m column; "
+                                 "give it only for a record without positions")
+            acc = float(acceleration)
+        check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
+        check_range("sensor_offset", sensor_offset, -0.5 * float(vehicle.bogie_distance) - 5.0,
+                    0.5 * float(vehicle.bogie_distance) + 5.0, unit="m")
+        if band is not None:
+            lo, hi = (float(v) for v in band)
+            if not record.is_uniform():
+                raise ValueError("band-pass (band) needs a uniformly sampled record; the time "
+                                 f"steps of {record.source} vary")
+            nyq = 0.5 * (record.n - 1) / float(record.elapsed[-1])
+            check_range("band[0]", lo, 0.0, unit="Hz")
+            check_range("band[1]", hi, lo, nyq, lo_open=True, unit="Hz")
+            band = (lo, hi)
+        record.check_no_gaps()
+        exp = cls(record=record, speed=float(speed), x0=float(x0), track=track,
+                  vehicle=vehicle, modes=ModeCounts.for_track(track) if modes is None else modes,
+                  dt=float(dt), contact=SmoothContact() if contact is None else contact,
+                  sensor_offset=float(sensor_offset), band=band, irregularity=irregularity,
+                  acceleration=acc, jerk=jerk)
+        exp._check_on_track()
+        return exp
+
+    @property
+    def duration(self) -> float:
+        return float(self.record.elapsed[-1]) + self.dt
+
+    @property
+    def _rear_offset(self) -> float:
+        return float(self.vehicle.bogie_distance + self.vehicle.wheelbase)
+
+    @property
+    def coverage(self):
+        """(lo, hi) m: the stretch every wheelset crosses during the record.
+
+        A settlement inside it is entered by the leading wheelset after the first
+        sample and left by the rear one before the last.
+        """
+        return self.x0, self.position_at(float(self.record.elapsed[-1])) - self._rear_offset
+
+    def position_at(self, t: RealArrayLike) -> jax.Array:
+        """m, the leading wheelset at ``t`` s after the first sample."""
+        return self.x0 + _travel(self.speed, self.acceleration, self.jerk, t)
+
+    @property
+    def speed_range(self):
+        """(lowest, highest) m/s of the leading wheelset over the record."""
+        return speed_range(self.record.elapsed, self.speed, self.acceleration, self.jerk)
+
+    def _check_on_track(self):
+        plan = plan_run(self.track, self.vehicle, x0=self.x0, speed=self.speed, dt=self.dt,
+                        duration=self.duration, check=False, acceleration=self.acceleration,
+                        jerk=self.jerk).check_start()
+        stops = plan.stops
+        if stops is not None and stops <= plan.covered:
+            raise ValueError(f"the record's motion stops at t = {stops:.4g} s: the model "
+                             "needs a train moving forward throughout")
+        if plan.end > plan.track_end + END_TOLERANCE:
+            raise ValueError(
+                f"the record is too long for the track: the leading wheelset would reach "
+                f"x = {plan.end:.4g} m > {plan.track_end:g} m (track end); at "
+                f"{3.6 * self.speed:g} km/h from x0 = {self.x0:g} m the record may last at "
+                f"most {plan.longest - self.dt:.4g} s")
+
+    def check_window(self, window: tuple[float, float], shortest: float) -> None:
+        """Raise unless ``window`` lies in the coverage and is longer than ``shortest`` (m)."""
+        lo, hi = self.coverage
+        t_need = (shortest + self._rear_offset) / self.speed
+        if hi - lo < shortest:
+            raise ValueError(
+                f"the record does not cover a settlement section: the leading wheelset enters "
+                f"at {lo:g} m and the rear wheelset is at {hi:g} m at the last sample, so no "
+                f"section of {shortest:g} m or more is crossed by every wheelset; at "
+                f"{3.6 * self.speed:g} km/h the record must last at least {t_need:.3g} s")
+        w0, w1 = (float(v) for v in window)
+        if w0 < lo - 1e-9 or w1 > hi + 1e-9:
+            raise ValueError(f"the record does not cover the section [{w0:g}, {w1:g}] m: every "
+                             f"wheelset crosses only [{lo:.4g}, {hi:.4g}] m during it")
+
+    def check_time_step(self, settlement: AbstractSettlement) -> None:
+        """Refuse ``dt`` past the integrator's stability limit for this record's model with
+        ``settlement`` (``dynamics.check_time_step``); the fit's compiled pieces cannot."""
+        from .dynamics import check_time_step
+
+        check_time_step(_scenario(self.as_pass(), settlement), modes=self.modes, dt=self.dt)
+
+    def _model(self, settlement):
+        return _model_acc(self.as_pass(), settlement)
+
+    def as_pass(self) -> Pass:
+        """This experiment as the compiled fit sees it (see ``Pass``)."""
+        f = functools.partial(jnp.asarray, dtype=float)
+        measured = f(self.measured)
+        # the power's own check (nothing to fit) is fit's, not the forward model's
+        # the static fields key the compiled programs: a run's length as whole steps (a
+        # window's last elapsed time differs from another's by round-off, which would
+        # compile the fit again for every window), the rate only where a band-pass uses it
+        steps = math.ceil(self.duration / self.dt - 1e-9)
+        return Pass(self.track, self.vehicle, self.contact, self.irregularity, f(self.speed),
+                     f(self.x0), f(self.acceleration), f(self.jerk), f(self.sensor_offset),
+                     f(self.record.elapsed), measured, jnp.mean(measured**2),
+                     modes=self.modes, dt=self.dt, duration=steps * self.dt, band=self.band,
+                     rate=1.0 if self.band is None else self._rate)
+
+    @property
+    def _rate(self) -> float:
+        return (self.record.n - 1) / float(self.record.elapsed[-1])
+
+    @property
+    def residual_dof(self) -> int:
+        """Independent values in a residual: n, or the rank of the band-pass projection.
+
+        The band-pass keeps a subspace of the record (two real dimensions per kept
+        frequency, one at the Nyquist frequency, none at 0 Hz since the mean is
+        removed); a residual variance estimated over all n samples would be too
+        small by that rank over n.
+        """
+        n = self.record.n
+        if self.band is None:
+            return n
+        rate = (n - 1) / float(self.record.elapsed[-1])
+        f = np.fft.rfftfreq(n, 1.0 / rate)
+        keep = (f >= self.band[0]) & (f <= self.band[1])
+        weight = np.full(f.size, 2)
+        weight[0] = 0
+        if n % 2 == 0:
+            weight[-1] = 1
+        return int(np.sum(weight[keep]))
+
+    def _filter(self, y):
+        return y if self.band is None else bandpass(y, self._rate, self.band)
+
+    def predict(self, settlement: AbstractSettlement) -> Float[Array, " n"]:
+        """Model car-body acceleration (m/s^2) at the record's times, band-passed if asked."""
+        return predict(self.as_pass(), settlement)  # what the compiled fit computes
+
+    @property
+    def measured(self):
+        return self._filter(jnp.asarray(self.record.acc))
+
+    def residual(self, settlement: AbstractSettlement) -> Float[Array, " n"]:
+        return self.predict(settlement) - self.measured
+
+    @property
+    def reference_power(self) -> float:
+        """mean(a_meas^2) (m^2/s^4), the loss's normaliser."""
+        power = float(jnp.mean(self.measured**2))
+        if power <= 0.0:
+            raise ValueError(f"{self.record.source}: the measured acceleration is identically "
+                             "zero (in the band); there is nothing to fit")
+        return power
+
+
+@pytree_dataclass
+class Pass:
+    """One record as the compiled fit sees it: its data are pytree leaves and its
+    layout (modes, time step, run length, band) static fields. Every jitted piece of
+    ``fit`` takes passes as arguments, so a fit compiles once per layout and every
+    later record, window or bootstrap sample with that layout reuses the programs.
+    """
+
+    track: Track
+    vehicle: Vehicle
+    contact: object
+    irregularity: object
+    speed: jnp.ndarray  # m/s, leading wheelset at the first sample
+    x0: jnp.ndarray  # m
+    acceleration: jnp.ndarray  # m/s^2
+    jerk: jnp.ndarray  # m/s^3
+    sensor_offset: jnp.ndarray  # m
+    elapsed: jnp.ndarray  # (n,) s from the first sample
+    measured: jnp.ndarray  # (n,) m/s^2, band-passed if asked
+    power: jnp.ndarray  # mean(measured^2), the loss's normaliser
+    modes: ModeCounts = static(None)
+    dt: float = static(DEFAULT_DT)
+    duration: float = static(1.0)  # s the model runs
+    band: tuple | None = static(None)
+    rate: float = static(1.0)  # Hz, for the band-pass
+
+
+def _scenario(d: Pass, settlement) -> Scenario:
+    return Scenario(d.track, d.vehicle, settlement, speed=d.speed, contact=d.contact,
+                    irregularity=d.irregularity, x0=d.x0, acceleration=d.acceleration,
+                    jerk=d.jerk)
+
+
+def _model_acc(d: Pass, settlement):
+    """(n,) model car-body acceleration at the sensor, at the record's times."""
+    # throw=False: every parameter here was checked when its object was built, and the
+    # run-time checks that throw would add are host callbacks, which keep the fit's
+    # programs out of the persistent compilation cache (5 s of compilation each, every
+    # process). A traced value out of range still cannot pass silently: it gives NaN,
+    # which fit refuses.
+    r = simulate(_scenario(d, settlement), modes=d.modes, dt=d.dt, duration=d.duration,
+                 throw=False)
+    acc = jnp.interp(d.elapsed, r.t, r.carbody_acc + d.sensor_offset * r.carbody_pitch_acc)
+    return jnp.where(r.result == RESULTS.invalid_input, jnp.nan, acc)
+
+
+def predict(d: Pass, settlement):
+    y = _model_acc(d, settlement)
+    return y if d.band is None else bandpass(y, d.rate, d.band)
+
+
+def loss(p, passes, profile):
+    """mean over passes of mean(r^2) / mean(a_meas^2), plus the penalty."""
+    s = profile.settlement(p)
+    data = sum(jnp.mean((predict(d, s) - d.measured) ** 2) / d.power for d in passes)
+    return data / len(passes) + profile.penalty(p)
+
+
+def passes_of(exp) -> tuple:
+    """One experiment or several (passes over the same section) as a tuple."""
+    passes = tuple(exp) if isinstance(exp, (tuple, list)) else (exp,)
+    if not passes:
+        raise ValueError("fit needs at least one record (Experiment)")
+    return passes
+
+
+def loss_fn(passes, profile):
+    """``loss(p)``: ``loss`` over the passes (for callers outside ``fit``)."""
+    data = tuple(e.as_pass() for e in passes_of(passes))
+    return lambda p: loss(p, data, profile)
+
+
+def stack(arrays):
+    """One pass: its array; several: a tuple of them."""
+    return arrays[0] if len(arrays) == 1 else tuple(arrays)
+
+
+def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | None = None,
+               x0: float = DEFAULT_X0, duration: float | None = None,
+               rate: float = DEFAULT_RATE, noise: float = 0.0,
+               irregularity: Profile | None = None, track: Track | None = None,
+               vehicle: Vehicle | None = None, modes: ModeCounts | None = None,
+               dt: float = DEFAULT_DT, contact: ContactLaw | None = None,
+               sensor_offset: float = 0.0, with_position: bool = True,
+               lead_in: float = 0.0, acceleration: float = 0.0) -> Record:
+    """A synthetic record from the model: what a twin experiment fits.
+
+    The model runs with ``contact`` (default exact, the paper's law); the record
+    is sampled at ``rate`` Hz and gets Gaussian noise of standard deviation
+    ``noise`` times the clean signal's RMS. ``duration`` defaults to until the
+    rear wheelset is 20 m past the section (within the track). ``lead_in`` (m):
+    the simulation starts that much before ``x0`` (rounded to whole samples) and
+    the record begins at ``x0``, as a record cut from a longer run does: with an
+    ``irregularity``, the vehicle's start from rest on the irregular rail is a
+    transient of the size of the irregularity response itself, and a lead-in
+    of about 100 m lets it die out. The track must reach back that far.
+    ``acceleration`` (m/s^2, negative: braking) is constant over the whole run,
+    lead-in included; ``speed`` is the speed at ``x0``.
+
+    Args:
+        settlement: the settlement profile the record is made over.
+        speed: m/s at ``x0``.
+        key: a PRNG key for the noise (needed when ``noise > 0``).
+        x0: m, the leading wheelset at the first sample.
+        duration: s (default above).
+        rate: Hz, the sampling rate.
+        noise: the noise's standard deviation as a fraction of the clean RMS.
+        irregularity: a rail irregularity profile (m), or None.
+        track: default ``Track()``.
+        vehicle: default ``Vehicle()``.
+        modes: the modal resolution (default ``track.default_modes()``).
+        dt: s, the time step.
+        contact: the subgrade law (default ``ExactContact()``).
+        sensor_offset: m, forward + of the car-body centre, where the accelerometer sits.
+        with_position: give the record its ``position_m`` column.
+        lead_in: m run before ``x0``.
+        acceleration: m/s^2, constant.
+
+    Returns:
+        A ``Record`` (``time_s`` from 0, ``carbody_acc_m_s2``, ``position_m``).
+    """
+    track = Track() if track is None else track
+    vehicle = Vehicle() if vehicle is None else vehicle
+    check_on_track(settlement, track)
+    check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
+    check_range("rate", rate, 0.0, lo_open=True, unit="Hz")
+    check_range("noise", noise, 0.0, unit="(fraction of the signal RMS)")
+    check_range("acceleration", acceleration, unit="m/s^2")
+    acc = float(acceleration)
+    rear = float(vehicle.bogie_distance + vehicle.wheelbase)
+    if duration is None:
+        hi = float(settlement.section[1])
+        distance = hi + CLEARANCE + rear - x0
+        disc = speed**2 + 2.0 * acc * distance
+        if disc <= 0.0:
+            raise ValueError(f"acceleration = {acc:g} m/s^2: the train would stop before its "
+                             "rear wheelset leaves the section; give a duration or less braking")
+        duration = distance / speed if acc == 0.0 else (math.sqrt(disc) - speed) / acc
+        # the model runs one step past the last sample (Experiment.duration)
+        plan = plan_run(track, vehicle, x0=x0, speed=speed, dt=dt, duration=duration, check=False,
+                        acceleration=acc)
+        duration = min(duration, plan.longest - dt)
+    check_range("duration", duration, 0.0, lo_open=True, unit="s")
+    section = getattr(settlement, "section", None)
+    if section is not None:
+        rear_end = x0 + _travel(speed, acc, 0.0, float(duration)) - rear
+        if float(section[0]) < x0 or float(section[1]) > rear_end:
+            raise ValueError(
+                f"the record would not cover the section [{float(section[0]):g}, "
+                f"{float(section[1]):g}] m: every wheelset crosses only [{x0:g}, "
+                f"{rear_end:.4g}] m (x0, duration and the track end limit it)")
+    check_range("lead_in", lead_in, 0.0, unit="m")
+    n = int(math.floor(duration * rate + 1e-9)) + 1
+    n_lead = int(round(lead_in / speed * rate))
+    t = np.arange(n) / rate
+    t_model = np.arange(n_lead + n) / rate
+    t_lead = n_lead / rate
+    v_start = speed - acc * t_lead
+    if v_start <= 0.0:
+        raise ValueError(f"lead_in: with acceleration {acc:g} m/s^2 the train would have to "
+                         f"start from rest or reverse {lead_in:g} m before x0")
+    start = x0 - _travel(v_start, acc, 0.0, t_lead)
+    draft = Record(time=t_model, acc=np.zeros(t_model.size), source="synthetic record")
+    exp = Experiment.from_record(draft, speed=v_start, x0=start, track=track, vehicle=vehicle,
+                                 modes=modes, dt=dt,
+                                 contact=ExactContact() if contact is None else contact,
+                                 sensor_offset=sensor_offset, irregularity=irregularity,
+                                 acceleration=acc)
+    clean = np.asarray(exp._model(settlement))[n_lead:]
+    if noise > 0.0:
+        if key is None:
+            raise ValueError("noise > 0 needs a PRNG key (key=jax.random.PRNGKey(seed))")
+        sigma = noise * float(np.sqrt(np.mean(clean**2)))
+        clean = clean + sigma * np.asarray(jax.random.normal(key, (n,), dtype=jnp.float64
+                                                             if jax.config.jax_enable_x64
+                                                             else jnp.float32))
+    return Record(time=t, acc=clean,
+                  position=x0 + _travel(speed, acc, 0.0, t) if with_position else None,
+                  source="synthetic record")
