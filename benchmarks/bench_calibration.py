@@ -92,7 +92,7 @@ def main():
     track = jt.Track(n_slabs=int(round((112.5 - first) / 5.0)), x_start=first)
     modes, dt = model_resolution(track, "coarse")
     vehicle = jt.Vehicle()
-    rear = float(vehicle.bogie_distance + vehicle.wheelbase)
+    rear = vehicle.wheelset_span
     duration = (CENTRE + 12.5 + 30.0 + rear - X0) / SPEED  # the longest shape's rear 30 m past
     n = int(np.floor(duration * RATE)) + 1
     n_lead = int(round(LEAD_IN / SPEED * RATE))

@@ -40,9 +40,10 @@ from .static import solve_static
 from .vehicle import Vehicle
 
 if TYPE_CHECKING:
+    from ._types import RealArrayLike
     from .scenario import Scenario
 
-__all__ = ["DynamicResult", "RunPlan", "simulate", "plan_run", "DEFAULT_X0", "DEFAULT_DT",
+__all__ = ["DynamicResult", "RunPlan", "carbody_acc_at", "simulate", "plan_run", "DEFAULT_X0", "DEFAULT_DT",
            "DEFAULT_SPEED", "check_time_step"]
 
 DEFAULT_X0 = 32.5  # m, leading wheelset at t = 0: reaches x = 65 m at 0.39 s at 300 km/h
@@ -104,6 +105,22 @@ class DynamicResult:
     """The Scenario that was run."""
     dt: float = static(DEFAULT_DT)
     """s, the time step."""
+
+    def carbody_acc_at(self, offset: RealArrayLike = 0.0, car: int | None = None) -> jax.Array:
+        """m/s^2 at the car-body point ``offset`` m forward of its centre (``carbody_acc_at``)."""
+        return carbody_acc_at(self, offset, car)
+
+
+def carbody_acc_at(result, offset=0.0, car=None):
+    """m/s^2 at the car-body point ``offset`` m (forward +) of the body centre, from a
+    result's ``carbody_acc`` and ``carbody_pitch_acc`` (rigid body, small pitch): (nt,) for
+    one car; for a Train (nt, n_cars) at every car, or (nt,) at car ``car``."""
+    acc = result.carbody_acc + offset * result.carbody_pitch_acc
+    if result.scenario.vehicle.n_cars is None:
+        if car not in (None, 0):
+            raise ValueError(f"car: a single-car vehicle has car 0 only; got {car!r}")
+        return acc
+    return acc if car is None else acc[..., car]
 
 
 @readable_errors

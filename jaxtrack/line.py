@@ -39,7 +39,7 @@ from jaxtyping import Array, Float, Int
 
 from ._pytree import _concrete, check_range, pytree_dataclass, readable_errors, static
 from ._types import KeyLike, Profile, RealArrayLike
-from .dynamics import DEFAULT_DT, _Model, _travel, _unpack_series, check_time_step
+from .dynamics import DEFAULT_DT, _Model, _travel, _unpack_series, carbody_acc_at, check_time_step
 from .integrator import zhai_integrate
 from .irregularity import Irregularity, sample_irregularity
 
@@ -121,6 +121,11 @@ class LineResult:
     """s, the time step."""
     save_every: int = static(1)
     """Steps of ``dt`` between saved samples."""
+
+    def carbody_acc_at(self, offset: RealArrayLike = 0.0, car: int | None = None) -> jax.Array:
+        """m/s^2 at the car-body point ``offset`` m forward of its centre
+        (``dynamics.carbody_acc_at``)."""
+        return carbody_acc_at(self, offset, car)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -407,7 +412,7 @@ def _plan(scenario, *, duration, dt, hop, save_every, behind, ahead, trajectory)
     else:
         x0 = speed = 1.0  # unused: the trajectory gives the motion
         acc = jerk = 0.0
-    rear = -float(np.min(np.asarray(scenario.vehicle.wheel_offsets())))
+    rear = scenario.vehicle.wheelset_span
     return _schedule(scenario.track, rear, x0=x0, speed=speed, acceleration=acc, jerk=jerk,
                      dt=float(dt), duration=float(duration), hop=float(hop),
                      save_every=int(save_every), behind=float(behind), ahead=float(ahead),
@@ -424,7 +429,7 @@ def synthesize_line(settlement: AbstractSettlement, *, speed: float | None = Non
                     irregularity: Profile | None = None, track: Track | None = None,
                     vehicle: AbstractVehicle | None = None, modes: ModeCounts | None = None,
                     dt: float = DEFAULT_DT, contact: ContactLaw | None = None,
-                    sensor_offset: float = 0.0, acceleration: float = 0.0,
+                    sensor_offset: float = 0.0, sensor_car: int = 0, acceleration: float = 0.0,
                     lead_in: float = DEFAULT_LEAD_IN, irregularity_key: KeyLike | None = None,
                     trajectory: tuple[RealArrayLike, RealArrayLike] | None = None) -> Record:
     """A synthetic record over ``length`` m of line from one continuous line run.
@@ -458,6 +463,7 @@ def synthesize_line(settlement: AbstractSettlement, *, speed: float | None = Non
         dt: s, the time step.
         contact: the subgrade law (default ``ExactContact()``).
         sensor_offset: m, forward + of the car-body centre, where the accelerometer sits.
+        sensor_car: the car carrying it (a train's leading car is 0).
         acceleration: m/s^2, constant (negative: braking).
         lead_in: m run before the first sample.
         irregularity_key: a PRNG key to sample the irregularity with, or None.
@@ -527,6 +533,7 @@ def synthesize_line(settlement: AbstractSettlement, *, speed: float | None = Non
                         contact=ExactContact() if contact is None else contact,
                         irregularity=irregularity,
                         x0=x0 - _travel(v_start, acc, 0.0, t_lead), acceleration=acc)
+    scenario.vehicle.check_sensor(sensor_offset, sensor_car)
     if irregularity_key is not None:
         if irregularity is not None:
             raise ValueError("give irregularity or irregularity_key, not both")
@@ -535,7 +542,7 @@ def synthesize_line(settlement: AbstractSettlement, *, speed: float | None = Non
         scenario = scenario.replace(irregularity=sample_irregularity(irregularity_key, lo, hi))
     r = simulate_line(scenario, duration=duration, modes=modes, dt=dt, save_every=save_every,
                       trajectory=run)
-    clean = np.asarray(r.carbody_acc + sensor_offset * r.carbody_pitch_acc)[n_lead:n_lead + n]
+    clean = np.asarray(r.carbody_acc_at(sensor_offset, sensor_car))[n_lead:n_lead + n]
     if noise > 0.0:
         if key is None:
             raise ValueError("noise > 0 needs a PRNG key (key=jax.random.PRNGKey(seed))")

@@ -17,8 +17,6 @@ import dataclasses
 import math
 from typing import Any
 
-import numpy as np
-
 from ._pytree import pytree_dataclass
 from ._types import Profile, RealScalarLike
 from .contact import Bilateral, BilateralShare, ContactLaw, ExactContact
@@ -135,7 +133,7 @@ def layout_for(vehicle: AbstractVehicle, wavelength: float,
     track grows until the whole run (the rear wheelset 20 m past the section) fits.
     """
     base = Track()
-    rear = -float(np.min(np.asarray(vehicle.wheel_offsets())))
+    rear = vehicle.wheelset_span
     shift = max(0.0, base.x_start + rear + REAR_MARGIN - DEFAULT_X0)
     centre = float(centre) + shift
     end = centre + 0.5 * float(wavelength) + CLEARANCE + rear + REAR_MARGIN

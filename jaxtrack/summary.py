@@ -239,6 +239,7 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
 def _pass_summary(e) -> dict:
     return dict(speed_kmh=3.6 * e.speed, speed_range_kmh=[3.6 * v for v in e.speed_range],
                 acceleration_m_s2=e.acceleration, x0_m=e.x0, sensor_offset_m=e.sensor_offset,
+                sensor_car=e.sensor_car,
                 band_hz=None if e.band is None else list(e.band))
 
 

@@ -95,9 +95,40 @@ class AbstractVehicle(abc.ABC):
     bogie_dofs: np.ndarray
 
     @property
+    @abc.abstractmethod
+    def static_wheel_load(self):
+        """N per wheel on a level track: a scalar for one car, (n_wheels,) for several."""
+
+    @property
     def wheel_radius(self):
         """m, for the default Hertz law."""
         raise NotImplementedError
+
+    @property
+    def wheelset_span(self) -> float:
+        """m from the leading to the rear wheelset (of the whole train)."""
+        return float(-np.min(np.asarray(self.wheel_offsets(), float)))
+
+    def check_sensor(self, offset: float, car: int = 0) -> None:
+        """Raise unless car ``car`` exists and ``offset`` (m, forward + of its body centre)
+        lies on it: within 5 m beyond its outer wheelsets (a car body overhangs them by
+        less; CRH3 by 2.4 m)."""
+        n = 1 if self.n_cars is None else self.n_cars
+        if not (isinstance(car, (int, np.integer)) and 0 <= car < n):
+            raise ValueError(f"sensor_car must be a whole number in [0, {n - 1}] (the car "
+                             f"carrying the sensor, the leading car 0); got {car!r}")
+        wheels = np.asarray(self.wheel_offsets(), float)[4 * car:4 * car + 4]
+        half = 0.5 * float(wheels.max() - wheels.min()) + 5.0
+        check_range("sensor_offset", offset, -half, half, unit="m")
+
+    def sensor_weights(self, offset: float, car: int = 0) -> np.ndarray:
+        """(n_dof,) weights of the state whose sum is the vertical motion (displacement,
+        velocity or acceleration alike) of the car-body point ``offset`` m forward of car
+        ``car``'s centre: 1 on its bounce, ``offset`` on its pitch (rigid, small pitch)."""
+        c = np.zeros(self.n_dof)
+        c[int(np.asarray(self.carbody_dofs)[car])] = 1.0
+        c[int(np.asarray(self.pitch_dofs)[car])] = float(offset)
+        return c
 
 
 @pytree_dataclass

@@ -39,6 +39,23 @@ def _experiment(record, **kw):
     return Experiment.from_record(record, **MODEL, **kw)
 
 
+def test_an_experiment_takes_any_vehicle_and_reads_its_sensor_car():
+    """A one-car Train is the Vehicle to the experiment as to the dynamics; the record's
+    sensor car must exist."""
+    truth = jt.CosineSettlement(0.010, 10.0, 35.0)
+    rec = synthesize(truth, speed=SPEED, x0=X0, contact=jt.SmoothContact(), sensor_offset=7.75,
+                     **MODEL)  # the program car.predict runs below
+    one = _experiment(rec, vehicle=jt.Train.of(1), sensor_offset=7.75)
+    car = _experiment(rec, sensor_offset=7.75)
+    np.testing.assert_allclose(np.asarray(one.predict(truth)), np.asarray(car.predict(truth)),
+                               rtol=1e-10, atol=1e-12)
+    assert one.coverage == pytest.approx(car.coverage)
+    # and the record made by that model is what it predicts
+    np.testing.assert_allclose(np.asarray(car.predict(truth)), rec.acc, rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError, match=r"sensor_car must be a whole number in \[0, 0\]"):
+        _experiment(rec, vehicle=jt.Train.of(1), sensor_car=1)
+
+
 # --- twin experiments -----------------------------------------------------------------------
 
 @pytest.mark.slow

@@ -69,11 +69,6 @@ def test_a_drifting_record_s_mixture_spectrum_keeps_a_matched_filter_calibrated(
     np.testing.assert_allclose(psd(vm, speed_range=(vm, vm))[2], centre[2])
 
 
-def test_transfer_refuses_a_train():
-    with pytest.raises(ValueError, match="single car"):
-        carbody_transfer(jt.Scenario(TRACK, jt.Train.of(2)), [1.0], modes=COARSE)
-
-
 def _draws(model, k, seed=0):
     rng = np.random.default_rng(seed)
     z = rng.standard_normal((k, model.n))
@@ -266,3 +261,25 @@ def test_correlated_fit_of_a_record_with_irregularity(tmp_path):
     assert summary["noise"]["model"] == "correlated"
     assert summary["white_fit"]["amplitude_mm"] == pytest.approx(1e3 * res.white.params[0])
     assert "irregularity" in summary["uncertainty"]["includes"]
+
+
+def test_the_sensor_read_out_is_one_for_a_car_and_a_train():
+    """The sensor's weights on the state: a one-car Train's transfer is the Vehicle's
+    (the same physics, another container); on a two-car train the second car's sensor sees
+    the irregularity under its own wheels first, and a third car is refused by name."""
+    s = jt.Scenario(TRACK, jt.Vehicle(), contact=jt.SmoothContact())
+    f = np.array([0.5, 2.0, 8.0])
+    H = carbody_transfer(s, f, modes=COARSE, sensor_offset=5.0)
+    H1 = carbody_transfer(s.replace(vehicle=jt.Train.of(1)), f, modes=COARSE, sensor_offset=5.0)
+    np.testing.assert_allclose(H1, H, rtol=1e-8, atol=1e-12 * np.abs(H).max())
+    two = s.replace(vehicle=jt.Train.of(2))
+    H2 = carbody_transfer(two, f, modes=COARSE, sensor_offset=5.0, sensor_car=1)
+    assert H2.shape == (3, 8)
+    # the second car's body moves with its own wheels (5-8), barely with the leading car's
+    assert np.all(np.abs(H2[:, 4:]).sum(axis=1) > 10 * np.abs(H2[:, :4]).sum(axis=1))
+    with pytest.raises(ValueError, match=r"sensor_car must be a whole number in \[0, 1\]"):
+        carbody_transfer(two, f, modes=COARSE, sensor_car=2)
+    with pytest.raises(ValueError, match="sensor_offset"):
+        carbody_transfer(s, f, modes=COARSE, sensor_offset=20.0)
+    assert jt.Vehicle().wheelset_span == pytest.approx(17.5 + 2.5)
+    assert jt.Train.of(2).wheelset_span == pytest.approx(jt.vehicle.CRH3_CAR_LENGTH + 20.0)

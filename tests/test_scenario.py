@@ -90,6 +90,16 @@ def test_a_train_of_one_car_is_the_car():
                                rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(np.asarray(one.carbody_acc_bogie)[:, 0],
                                np.asarray(car.carbody_acc_bogie), rtol=1e-12, atol=1e-15)
+    # the read-out at any car-body point: at the floor arm over the front bogie it is the
+    # over-bogie series, for the car and the train's car 0
+    arm = float(jt.Vehicle().floor_arms()[0])
+    np.testing.assert_allclose(np.asarray(car.carbody_acc_at(arm)),
+                               np.asarray(car.carbody_acc_bogie)[:, 0], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(one.carbody_acc_at(arm, 0)),
+                               np.asarray(car.carbody_acc_at(arm)), rtol=1e-12, atol=1e-15)
+    assert one.carbody_acc_at(arm).shape == (one.t.size, 1)
+    with pytest.raises(ValueError, match="car 0 only"):
+        car.carbody_acc_at(arm, 1)
 
 
 @pytest.fixture(scope="module")

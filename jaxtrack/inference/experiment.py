@@ -29,7 +29,7 @@ from ..record import Record, speed_range
 from ..scenario import Scenario
 from ..settlement import check_on_track
 from ..track import Track
-from ..vehicle import Vehicle
+from ..vehicle import AbstractVehicle, Vehicle
 
 if TYPE_CHECKING:
     from .._types import KeyLike, Profile, RealArrayLike
@@ -71,8 +71,8 @@ class Experiment:
     """m, leading wheelset at the first sample."""
     track: Track
     """The model's track."""
-    vehicle: Vehicle
-    """The model's vehicle."""
+    vehicle: AbstractVehicle
+    """The model's vehicle (one car or a train)."""
     modes: ModeCounts
     """Its modal resolution."""
     dt: float
@@ -82,6 +82,8 @@ class Experiment:
     sensor_offset: float = 0.0
     """m, forward +: where the accelerometer sits on the car body relative to its centre (pitch
     adds ``offset * pitch acceleration``)."""
+    sensor_car: int = 0
+    """The car carrying the accelerometer (a train's leading car is 0)."""
     band: tuple | None = None
     """(lo, hi) Hz: both series are band-passed to it before they are compared (None: not
     band-passed); it needs a uniformly sampled record."""
@@ -94,13 +96,13 @@ class Experiment:
 
     @classmethod
     def from_record(cls, record, *, speed=None, x0=None, track=None, vehicle=None, modes=None,
-                    dt=DEFAULT_DT, contact=None, sensor_offset=0.0, band=None,
+                    dt=DEFAULT_DT, contact=None, sensor_offset=0.0, sensor_car=0, band=None,
                     irregularity=None, acceleration=None):
         track = Track() if track is None else track
         vehicle = Vehicle() if vehicle is None else vehicle
-        if not isinstance(vehicle, Vehicle):
-            raise ValueError("vehicle must be a single-car Vehicle: the record is one "
-                             f"accelerometer on one car body; got {type(vehicle).__name__}")
+        if not isinstance(vehicle, AbstractVehicle):
+            raise ValueError(f"vehicle must be an AbstractVehicle (a Vehicle or a Train); got "
+                             f"{type(vehicle).__name__}")
         speed, x0, acc, jerk = record.kinematics(speed, x0)
         if acceleration is not None:  # a record without positions: the given braking
             if record.position is not None:
@@ -108,8 +110,7 @@ class Experiment:
                                  "give it only for a record without positions")
             acc = float(acceleration)
         check_range("speed", speed, 0.0, lo_open=True, unit="m/s")
-        check_range("sensor_offset", sensor_offset, -0.5 * float(vehicle.bogie_distance) - 5.0,
-                    0.5 * float(vehicle.bogie_distance) + 5.0, unit="m")
+        vehicle.check_sensor(sensor_offset, sensor_car)
         if band is not None:
             lo, hi = (float(v) for v in band)
             if not record.is_uniform():
@@ -123,7 +124,8 @@ class Experiment:
         exp = cls(record=record, speed=float(speed), x0=float(x0), track=track,
                   vehicle=vehicle, modes=ModeCounts.for_track(track) if modes is None else modes,
                   dt=float(dt), contact=SmoothContact() if contact is None else contact,
-                  sensor_offset=float(sensor_offset), band=band, irregularity=irregularity,
+                  sensor_offset=float(sensor_offset), sensor_car=int(sensor_car), band=band,
+                  irregularity=irregularity,
                   acceleration=acc, jerk=jerk)
         exp._check_on_track()
         return exp
@@ -134,7 +136,7 @@ class Experiment:
 
     @property
     def _rear_offset(self) -> float:
-        return float(self.vehicle.bogie_distance + self.vehicle.wheelbase)
+        return self.vehicle.wheelset_span
 
     @property
     def coverage(self):
@@ -207,6 +209,7 @@ class Experiment:
                      f(self.x0), f(self.acceleration), f(self.jerk), f(self.sensor_offset),
                      f(self.record.elapsed), measured, jnp.mean(measured**2),
                      modes=self.modes, dt=self.dt, duration=steps * self.dt, band=self.band,
+                     sensor_car=self.sensor_car,
                      rate=1.0 if self.band is None else self._rate)
 
     @property
@@ -283,6 +286,7 @@ class Pass:
     duration: float = static(1.0)  # s the model runs
     band: tuple | None = static(None)
     rate: float = static(1.0)  # Hz, for the band-pass
+    sensor_car: int = static(0)
 
 
 def _scenario(d: Pass, settlement) -> Scenario:
@@ -300,7 +304,7 @@ def _model_acc(d: Pass, settlement):
     # which fit refuses.
     r = simulate(_scenario(d, settlement), modes=d.modes, dt=d.dt, duration=d.duration,
                  throw=False)
-    acc = jnp.interp(d.elapsed, r.t, r.carbody_acc + d.sensor_offset * r.carbody_pitch_acc)
+    acc = jnp.interp(d.elapsed, r.t, r.carbody_acc_at(d.sensor_offset, d.sensor_car))
     return jnp.where(r.result == RESULTS.invalid_input, jnp.nan, acc)
 
 
@@ -339,9 +343,9 @@ def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | N
                x0: float = DEFAULT_X0, duration: float | None = None,
                rate: float = DEFAULT_RATE, noise: float = 0.0,
                irregularity: Profile | None = None, track: Track | None = None,
-               vehicle: Vehicle | None = None, modes: ModeCounts | None = None,
+               vehicle: AbstractVehicle | None = None, modes: ModeCounts | None = None,
                dt: float = DEFAULT_DT, contact: ContactLaw | None = None,
-               sensor_offset: float = 0.0, with_position: bool = True,
+               sensor_offset: float = 0.0, sensor_car: int = 0, with_position: bool = True,
                lead_in: float = 0.0, acceleration: float = 0.0) -> Record:
     """A synthetic record from the model: what a twin experiment fits.
 
@@ -372,6 +376,7 @@ def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | N
         dt: s, the time step.
         contact: the subgrade law (default ``ExactContact()``).
         sensor_offset: m, forward + of the car-body centre, where the accelerometer sits.
+        sensor_car: the car carrying it (a train's leading car is 0).
         with_position: give the record its ``position_m`` column.
         lead_in: m run before ``x0``.
         acceleration: m/s^2, constant.
@@ -387,7 +392,7 @@ def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | N
     check_range("noise", noise, 0.0, unit="(fraction of the signal RMS)")
     check_range("acceleration", acceleration, unit="m/s^2")
     acc = float(acceleration)
-    rear = float(vehicle.bogie_distance + vehicle.wheelbase)
+    rear = vehicle.wheelset_span
     if duration is None:
         hi = float(settlement.section[1])
         distance = hi + CLEARANCE + rear - x0
@@ -424,7 +429,8 @@ def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | N
     exp = Experiment.from_record(draft, speed=v_start, x0=start, track=track, vehicle=vehicle,
                                  modes=modes, dt=dt,
                                  contact=ExactContact() if contact is None else contact,
-                                 sensor_offset=sensor_offset, irregularity=irregularity,
+                                 sensor_offset=sensor_offset, sensor_car=sensor_car,
+                                 irregularity=irregularity,
                                  acceleration=acc)
     clean = np.asarray(exp._model(settlement))[n_lead:]
     if noise > 0.0:

@@ -59,26 +59,27 @@ SPEED_RANGE_STEP = 0.002
 MAX_LEVEL_STD = 0.5
 
 
-def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0):
+def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0, sensor_car=0):
     """(n_f, n_wheels) complex: car-body acceleration (m/s^2) at ``sensor_offset`` (m, forward
-    + of the body centre) per metre of rail irregularity under each wheel, at ``freqs`` (Hz).
+    + of the body centre of car ``sensor_car``) per metre of rail irregularity under each
+    wheel, at ``freqs`` (Hz).
 
     From the model linearised about the vehicle standing at ``scenario.x0``
     (its settlement and irregularity as given: pass an unsettled scenario for
     the noise model). One eigen-decomposition of the first-order system, then
-    a modal sum per frequency. Single-car vehicles only.
+    a modal sum per frequency.
     """
-    return transfer_function(scenario, modes=modes, sensor_offset=sensor_offset)(freqs)
+    return transfer_function(scenario, modes=modes, sensor_offset=sensor_offset,
+                             sensor_car=sensor_car)(freqs)
 
 
-def transfer_function(scenario, *, modes=None, sensor_offset=0.0):
+def transfer_function(scenario, *, modes=None, sensor_offset=0.0, sensor_car=0):
     """``carbody_transfer`` as a function of the frequencies (Hz), the eigen-decomposition
     done once: the model is linearised standing, so it serves every speed."""
     from ..dynamics import _initial_state, _linearised
 
     vehicle = scenario.vehicle
-    if vehicle.n_cars is not None:
-        raise ValueError("carbody_transfer: the vehicle must be a single car (one car body)")
+    vehicle.check_sensor(sensor_offset, sensor_car)
     track = scenario.track
     modes = track.default_modes() if modes is None else modes
     scenario = scenario.replace(hertz=scenario.wheel_rail, speed=jnp.asarray(scenario.speed),
@@ -90,9 +91,7 @@ def transfer_function(scenario, *, modes=None, sensor_offset=0.0):
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-K / m[:, None], -C / m[:, None]]])
     lam, Psi = np.linalg.eig(A)
     G = np.linalg.solve(Psi, np.concatenate([np.zeros_like(B), B / m[:, None]]))
-    c = np.zeros(n)
-    c[n_track + int(vehicle.carbody_dofs[0])] = 1.0
-    c[n_track + int(vehicle.pitch_dofs[0])] = float(sensor_offset)
+    c = np.concatenate([np.zeros(n_track), vehicle.sensor_weights(sensor_offset, sensor_car)])
     row = c @ Psi[:n]  # displacement of the sensor point in each mode
 
     def H(freqs):
@@ -104,7 +103,7 @@ def transfer_function(scenario, *, modes=None, sensor_offset=0.0):
     return H
 
 
-def irregularity_response_psd(scenario, *, modes=None, sensor_offset=0.0,
+def irregularity_response_psd(scenario, *, modes=None, sensor_offset=0.0, sensor_car=0,
                               wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
                               n_freq=DEFAULT_N_FREQ, transfer=None, speed_range=None):
     """``(f, df, S)``: one-sided PSD ``S`` ((m/s^2)^2/Hz) of the car-body acceleration at
@@ -135,7 +134,8 @@ def irregularity_response_psd(scenario, *, modes=None, sensor_offset=0.0,
     df = (v_hi / lo - v_lo / hi) / n_freq
     f = v_lo / hi + df * (np.arange(n_freq) + 0.5)
     if transfer is None:
-        transfer = transfer_function(scenario, modes=modes, sensor_offset=sensor_offset)
+        transfer = transfer_function(scenario, modes=modes, sensor_offset=sensor_offset,
+                                     sensor_car=sensor_car)
     H = transfer(f)
     offsets = np.asarray(scenario.vehicle.wheel_offsets(), float)
     n_speeds = 1 if v_hi == v_lo else 1 + int(math.ceil(math.log(v_hi / v_lo)
@@ -329,6 +329,7 @@ def noise_model_for(exp, *, wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
                         contact=exp.contact, x0=exp.x0)
     f, df, S = irregularity_response_psd(scenario, modes=exp.modes,
                                          sensor_offset=exp.sensor_offset,
+                                         sensor_car=exp.sensor_car,
                                          wavelengths=wavelengths, n_freq=n_freq,
                                          speed_range=(lo, hi))
     info = {"psd": "Chinese high-speed ballastless, vertical (paper Eq. 20)",

@@ -90,7 +90,7 @@ from ..record import MAX_STEP_RATIO, Record
 from ..scenario import Scenario
 from ..settlement import CosineSettlement, FreeFormSettlement, SettlementSum, UniformSettlement
 from ..track import Track
-from ..vehicle import Vehicle
+from ..vehicle import AbstractVehicle, Vehicle
 from .noise import (
     NoiseModel,
     _autocovariance,
@@ -274,17 +274,18 @@ def _local_speed(t, x, span):
 # --- templates ---------------------------------------------------------------------------
 
 
-def _template_case(p, track, vehicle, contact, sensor_offset, *, modes, dt, duration, n, rate):
+def _template_case(p, track, vehicle, contact, sensor_offset, *, car, modes, dt, duration, n,
+                   rate):
     """The sensor's acceleration at the record's sample times; p = (wavelength, speed,
     amplitude); NaN where the run refused its inputs."""
     settlement = CosineSettlement(p[2], p[0], _CENTRE)
     r = simulate(Scenario(track, vehicle, settlement, speed=p[1], contact=contact,
                           x0=_CENTRE - LEAD), modes=modes, dt=dt, duration=duration, throw=False)
-    acc = jnp.interp(jnp.arange(n) / rate, r.t, r.carbody_acc + sensor_offset * r.carbody_pitch_acc)
+    acc = jnp.interp(jnp.arange(n) / rate, r.t, r.carbody_acc_at(sensor_offset, car))
     return jnp.where(r.result == RESULTS.invalid_input, jnp.nan, acc)
 
 
-@functools.partial(jax.jit, static_argnames=("mesh", "modes", "dt", "duration", "n", "rate"))
+@functools.partial(jax.jit, static_argnames=("mesh", "car", "modes", "dt", "duration", "n", "rate"))
 def _template_batch(P, track, vehicle, contact, sensor_offset, *, mesh, **static):
     def local(P):
         return jax.vmap(lambda p: _template_case(p, track, vehicle, contact, sensor_offset,
@@ -294,8 +295,8 @@ def _template_batch(P, track, vehicle, contact, sensor_offset, *, mesh, **static
     return jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)(P)
 
 
-def _templates(speeds, wavelengths, *, track, vehicle, contact, sensor_offset, modes, dt, n,
-               rate, progress):
+def _templates(speeds, wavelengths, *, track, vehicle, contact, sensor_offset, sensor_car, modes,
+               dt, n, rate, progress):
     """(B, G, n) the response to each template settlement: the run over it less the run over
     level track at the same speed (the fastener-passing ripple and the start, which the
     settlement-free model has too)."""
@@ -303,7 +304,7 @@ def _templates(speeds, wavelengths, *, track, vehicle, contact, sensor_offset, m
 
     cases = np.array([(w, v, TEMPLATE_AMPLITUDE) for v in speeds for w in wavelengths]
                      + [(wavelengths[0], v, 0.0) for v in speeds])
-    static = dict(modes=modes, dt=dt, duration=n / rate + dt, n=n, rate=rate)
+    static = dict(car=sensor_car, modes=modes, dt=dt, duration=n / rate + dt, n=n, rate=rate)
     params = (track, vehicle, contact, jnp.asarray(sensor_offset))
     out, _ = _run_batched(params, static, cases, None, DEFAULT_MEMORY_BUDGET, progress,
                           batch=_template_batch, label="scan templates")
@@ -317,29 +318,30 @@ def _templates(speeds, wavelengths, *, track, vehicle, contact, sensor_offset, m
 # --- noise -------------------------------------------------------------------------------
 
 
-def _spectra(ranges, *, track, vehicle, contact, modes, sensor_offset):
+def _spectra(ranges, *, track, vehicle, contact, modes, sensor_offset, sensor_car):
     """Each noise bin's irregularity-response ``(f, df, S)``: the mixture over the speeds
     its windows run at (``ranges``), one linearisation."""
     scenario = Scenario(track, vehicle, UniformSettlement(0.0), speed=float(ranges[0][0]),
                         contact=contact, x0=_CENTRE - LEAD)
-    transfer = transfer_function(scenario, modes=modes, sensor_offset=sensor_offset)
+    transfer = transfer_function(scenario, modes=modes, sensor_offset=sensor_offset,
+                                 sensor_car=sensor_car)
     return [irregularity_response_psd(scenario, transfer=transfer, speed_range=r)
             for r in ranges]
 
 
 @functools.lru_cache(maxsize=4)
 def _model_parts(template_speeds, of_template, ranges, wavelengths, n, rate, track, vehicle,
-                 contact, sensor_offset, modes, dt):
+                 contact, sensor_offset, sensor_car, modes, dt):
     """For each of B noise bins: its templates (B, G, n: those of template bin
     ``of_template[b]``, run at ``template_speeds``), its spectrum (over its speed range),
     its window covariance R in its eigenbasis (U (B, n, n), lam (B, n)); kept for the next
     scan with the same arguments."""
     M = _templates(template_speeds, np.asarray(wavelengths), track=track, vehicle=vehicle,
-                      contact=contact, sensor_offset=sensor_offset, modes=modes, dt=dt, n=n,
-                      rate=rate, progress=None)
+                   contact=contact, sensor_offset=sensor_offset, sensor_car=sensor_car,
+                   modes=modes, dt=dt, n=n, rate=rate, progress=None)
     M = M[np.asarray(of_template)]
     spectra = _spectra(ranges, track=track, vehicle=vehicle, contact=contact, modes=modes,
-                       sensor_offset=sensor_offset)
+                       sensor_offset=sensor_offset, sensor_car=sensor_car)
     R = np.stack([_toeplitz(_autocovariance(*sp, np.arange(n) / rate)) for sp in spectra])
     lam, U = np.linalg.eigh(R)
     for arr in (M, U, lam):
@@ -439,9 +441,9 @@ def _circulant_eigenvalues(f, df, S, rate, size):
 # --- the scan ----------------------------------------------------------------------------
 
 
-def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None = None,
+def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track | None = None,
          modes: ModeCounts | None = None, dt: float = DEFAULT_DT,
-         contact: ContactLaw | None = None, sensor_offset: float = 0.0,
+         contact: ContactLaw | None = None, sensor_offset: float = 0.0, sensor_car: int = 0,
          wavelengths: Sequence[float] = DEFAULT_WAVELENGTHS,
          false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
          calibration_km: int = DEFAULT_CALIBRATION_KM, profile: str = "cosine",
@@ -453,7 +455,8 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
     laid from its ``x_start``: ``.with_joint_at(x)`` for a surveyed joint at ``x``);
     ``modes``/``dt`` its resolution; ``contact`` the subgrade law of the
     templates and fits (default the fit's ``SmoothContact()``); ``sensor_offset``
-    (m, forward +) where the accelerometer sits. ``wavelengths`` (m): the
+    (m, forward +) where the accelerometer sits, on car ``sensor_car`` (a train's leading car
+    is 0). ``wavelengths`` (m): the
     template grid. ``false_alarm_rate``: false detections per km of
     settlement-free line the threshold allows; ``calibration_km`` km of
     settlement-free records set it (``key``, a PRNG key, draws them). ``profile``:
@@ -470,6 +473,7 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
         dt: s, the model's time step.
         contact: the subgrade law of templates and fits.
         sensor_offset: m, forward + of the car-body centre.
+        sensor_car: the car carrying the sensor.
         wavelengths: m, the template grid.
         false_alarm_rate: false detections per km of settlement-free line allowed.
         calibration_km: km of settlement-free records drawn for the threshold.
@@ -501,7 +505,8 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
     check_range("wavelengths", wavelengths, 0.0, lo_open=True, unit="m")
     count = _profile_count(profile)
     _check_record(record)
-    rear = float(vehicle.bogie_distance + vehicle.wheelbase)
+    vehicle.check_sensor(sensor_offset, sensor_car)
+    rear = vehicle.wheelset_span
 
     # kinematics and windows
     t, x, y = record.time, record.position, record.acc
@@ -554,7 +559,7 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
     t0 = time.perf_counter()
     model = (tuple(float(s) for s in template_speeds), of_template, ranges,
              tuple(float(w) for w in wavelengths), n, rate,
-             track, vehicle, contact, float(sensor_offset), modes, float(dt))
+             track, vehicle, contact, float(sensor_offset), int(sensor_car), modes, float(dt))
     say(f"scan: templates at {n_templates} speed(s) x {len(wavelengths)} wavelengths, noise "
         f"spectra at {n_bins}")
     try:
@@ -693,10 +698,11 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
         try:
             result = _fit_detection(data, row, spectra[bin_], piece, count=count,
                                     track=track, vehicle=vehicle, modes=modes, dt=dt,
-                                    contact=contact, sensor_offset=sensor_offset, rear=rear)
+                                    contact=contact, sensor_offset=sensor_offset,
+                                    sensor_car=sensor_car, rear=rear)
             response = _response(data, index, n, result, track=track, vehicle=vehicle,
                                  modes=modes, dt=dt, contact=contact,
-                                 sensor_offset=sensor_offset)
+                                 sensor_offset=sensor_offset, sensor_car=sensor_car)
         except ValueError as err:
             say(f"scan: the fit of the detection at {row['centre_m']:.1f} m failed: {err}")
             return None
@@ -799,6 +805,7 @@ def scan(record: Record, *, vehicle: Vehicle | None = None, track: Track | None 
             "speed_range_m_s": [v_lo, v_hi], "noise_bin_ranges_m_s": [list(r) for r in ranges],
             "template_amplitude_m": TEMPLATE_AMPLITUDE, "calibration_km": int(calibration_km),
             "length_km": length_km, "sensor_offset_m": float(sensor_offset),
+            "sensor_car": int(sensor_car),
             "modes": [modes.rail, modes.slab, modes.base], "dt_s": dt,
             "skipped": [[float(t[a]), float(t[b - 1])] for a, b in short],
             "merged_peaks": merged,
@@ -848,7 +855,7 @@ def _exceedance(heights_per_km, value):
 
 
 def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes, dt, contact,
-                   sensor_offset, rear):
+                   sensor_offset, sensor_car, rear):
     """Fit one detection on the record's window around it, in the model track's coordinates:
     moved by whole slabs and cut to a whole number of ``FIT_QUANTUM`` samples, so that
     windows share a few layouts, each compiled once."""
@@ -866,7 +873,8 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
     period = float(track.slab_period)
     shift = period * round((centre - _CENTRE) / period)
     exp = _window_experiment(record, first, n, shift, track=track, vehicle=vehicle,
-                             modes=modes, dt=dt, contact=contact, sensor_offset=sensor_offset)
+                             modes=modes, dt=dt, contact=contact, sensor_offset=sensor_offset,
+                             sensor_car=sensor_car)
     window = exp.record
     # the scan's spectrum at this speed: the fit re-estimates its levels on the window
     noise = NoiseModel.from_spectrum(window.elapsed, *spectrum,
@@ -897,11 +905,13 @@ def _fit_detection(record, row, spectrum, piece, *, count, track, vehicle, modes
     return DetectionFit(result, first, shift)
 
 
-def _response(record, index, n, fitted, *, track, vehicle, modes, dt, contact, sensor_offset):
+def _response(record, index, n, fitted, *, track, vehicle, modes, dt, contact, sensor_offset,
+              sensor_car):
     """(n,) the fitted settlement's response at the sensor over the scan window of ``n``
     samples from ``index``: the record's own kinematics, the fit's coordinates."""
     exp = _window_experiment(record, index, n, fitted.shift, track=track, vehicle=vehicle,
-                             modes=modes, dt=dt, contact=contact, sensor_offset=sensor_offset)
+                             modes=modes, dt=dt, contact=contact, sensor_offset=sensor_offset,
+                             sensor_car=sensor_car)
     settlement = fitted.result.settlement
     # less the run over level track, as the templates: one structure, one program
     return np.asarray(exp.predict(settlement)) - np.asarray(exp.predict(_level(settlement)))
