@@ -51,7 +51,7 @@ def measure(numpy_steps):
     import numpy as np
 
     import jaxtrack as jt
-    from jaxtrack.dynamics import _initial_state, _Model, _run
+    from jaxtrack.dynamics import Model, _run, initial_state
 
     track, vehicle, s = jt.Track(), jt.Vehicle(), jt.CosineSettlement()
     modes = jt.ModeCounts.for_track(track)
@@ -59,7 +59,7 @@ def measure(numpy_steps):
                            hertz=jt.Hertz.worn())
     kw = dict(modes=modes, dt=1e-4, n_blocks=500, block=20, checkpoint="step")
     t0 = time.perf_counter()
-    X0, init_result = _initial_state(scenario, modes=modes)
+    X0, init_result = initial_state(scenario, modes=modes)
     compiled = _run.lower(scenario, X0, init_result, **kw).compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
@@ -95,8 +95,8 @@ def measure(numpy_steps):
         return res
 
     # numpy: same model, same step
-    m = _Model(scenario, modes, 1e-4)
-    X = np.asarray(_initial_state(scenario, modes=modes)[0])
+    m = Model(scenario, modes, 1e-4)
+    X = np.asarray(initial_state(scenario, modes=modes)[0])
     tm = m.tm
     P = {k: np.asarray(getattr(tm, k)) for k in ("rail_modes", "Xs", "w2_r", "w2_s", "w2_b",
                                                    "grav_r", "grav_s", "grav_b")}

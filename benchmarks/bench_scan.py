@@ -12,7 +12,7 @@ moving track segment's cost against one long track, measured in one run.
   in one process: km per minute, the share of the time spent compiling (JAX's compile
   events), peak memory, each settlement against the truth, and the highest peak each
   detection left within a window's reach once taken out, against what the side-lobe rule
-  (``scan._same``: ``FIT_ERROR``) merges.
+  (``detection.same``: ``FIT_ERROR``) merges.
 * **Baseline**: the scan without templates, one ``fit`` (multi-start grid, correlated
   noise) per window of the record (windows half a scan window apart): two windows timed,
   the kilometre's windows extrapolated.
@@ -59,7 +59,7 @@ def _truths(rng):
 def _leftovers(res, false, truth):
     """Per true settlement detected: (the highest peak it left within a window's reach, off
     its place, once taken out; the highest a peak there may be and still be merged into it
-    by scan._same; [the peaks above the threshold there: merged into it, false detections])."""
+    by detection.same; [the peaks above the threshold there: merged into it, false detections])."""
     reach = res.info["window_samples"] / res.info["rate_hz"] * min(res.info["speed_range_m_s"])
     out = []
     for s in truth:
@@ -200,7 +200,7 @@ def main():
                   f"detection, off its place, once it was taken out): LR {left.min():.3g}-"
                   f"{left.max():.3g} (median {np.median(left):.3g}; thresholds "
                   f"{min(thresholds):.3g}-{max(thresholds):.3g}); "
-                  f"{sum(q[0] > q[1] for q in leftovers)} of {left.size} past what scan._same "
+                  f"{sum(q[0] > q[1] for q in leftovers)} of {left.size} past what detection.same "
                   f"merges; peaks above the threshold near a detection: "
                   f"{sum(len(q[2]) for q in leftovers)} (merged or false)")
         print(f"scan rate: {np.median(rates):.2f} km/min (median of {len(rates)}; first "

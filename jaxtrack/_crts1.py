@@ -186,9 +186,9 @@ class _Layout(NamedTuple):
 @functools.lru_cache(maxsize=32)
 def _layout(geometry_key, modes_key) -> _Layout:
     """Built once per layout and mode counts; every later trace reuses it."""
-    from .track import _geometry
+    from .track import build_geometry
 
-    geo = _geometry(*geometry_key)
+    geo = build_geometry(*geometry_key)
     n_slabs, x_start, period, slab_length, n1, _, _, grid = geometry_key
     nr, ns, nb = modes_key
     L = n_slabs * period

@@ -82,7 +82,7 @@ def _run_checks(obj) -> None:
             _run_checks(item)
 
 
-def _concrete(value):
+def concrete_value(value):
     """``value`` as a numpy array when it is a concrete number, else ``None`` (tracers,
     and the placeholder objects some JAX internals build pytrees with)."""
     if isinstance(value, jax.core.Tracer):
@@ -161,7 +161,7 @@ def readable_errors(fn):
 
 
 def check_finite(name: str, value, unit: str = "") -> None:
-    arr = _concrete(value)
+    arr = concrete_value(value)
     if arr is None:
         _defer(value, lambda v: ~jnp.isfinite(v), f"{name} must be finite{_u(unit)}")
         return
@@ -183,7 +183,7 @@ def check_range(
     left = "(" if lo_open or lo == -math.inf else "["
     right = ")" if hi_open or hi == math.inf else "]"
     allowed = f"{name} must lie in {left}{lo:g}, {hi:g}{right}{_u(unit)}"
-    arr = _concrete(value)
+    arr = concrete_value(value)
     if arr is None:
         _defer(value, lambda v: ~jnp.isfinite(v) | ((v <= lo) if lo_open else (v < lo))
                | ((v >= hi) if hi_open else (v > hi)), allowed)

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._pytree import _concrete, check_range, enforce, pytree_dataclass, readable_errors, static
+from ._pytree import check_range, concrete_value, enforce, pytree_dataclass, readable_errors, static
 from ._xla import as_slice, peak
 from .fixed_point import RESULTS, fixed_point
 from .integrator import zhai_integrate, zhai_stability_limit
@@ -165,8 +165,8 @@ def simulate(
                                 hertz=scenario.wheel_rail)
     scenario, ok = enforce(scenario, throw=throw, also=lambda: check_range(
         "speed", scenario.speed, 0.0, lo_open=True, unit="m/s"))
-    plain = all(_concrete(leaf) is not None for leaf in jax.tree_util.tree_leaves(scenario))
-    X0, init_result = _initial_state(scenario, modes=modes, condensed=plain)
+    plain = all(concrete_value(leaf) is not None for leaf in jax.tree_util.tree_leaves(scenario))
+    X0, init_result = initial_state(scenario, modes=modes, condensed=plain)
     init_result = jnp.where(ok, init_result, RESULTS.invalid_input)
     if plain:
         check_time_step(scenario, modes=modes, dt=float(dt), X0=X0)
@@ -174,7 +174,7 @@ def simulate(
                 block=plan.block, checkpoint=checkpoint)
 
 
-def _travel(speed, acceleration, jerk, t):
+def travel(speed, acceleration, jerk, t):
     """m the leading wheelset has run at time ``t`` (s)."""
     return t * (speed + t * (0.5 * acceleration + t * jerk / 6.0))
 
@@ -219,7 +219,7 @@ class RunPlan:
         """m, the leading wheelset at the last (padded) step."""
         if self.x0 is None or self.speed is None:
             return None
-        return self.x0 + _travel(self.speed, self.acceleration, self.jerk, self.covered)
+        return self.x0 + travel(self.speed, self.acceleration, self.jerk, self.covered)
 
     @property
     def longest(self) -> float | None:
@@ -281,11 +281,11 @@ def plan_run(track, vehicle, *, x0, speed, dt=DEFAULT_DT, duration=None, field_e
     check_range("dt", dt, 0.0, lo_open=True, unit="s")
     check_range("field_every", field_every, 1)
     with jax.ensure_compile_time_eval():  # concrete inside a caller's jit when it can be
-        offsets = _concrete(vehicle.wheel_offsets())
+        offsets = concrete_value(vehicle.wheel_offsets())
         if offsets is None:  # traced geometry: the checks use the preset's
             offsets = np.asarray(Vehicle().wheel_offsets())
     rear = -float(np.min(offsets))
-    v, x_lead = _concrete(speed), _concrete(x0)
+    v, x_lead = concrete_value(speed), concrete_value(x0)
     v = None if v is None else float(v)
     x_lead = None if x_lead is None else float(x_lead)
     if duration is None:
@@ -295,7 +295,7 @@ def plan_run(track, vehicle, *, x0, speed, dt=DEFAULT_DT, duration=None, field_e
         hi = float(section[1]) if section is not None else x_lead
         duration = max(1.0, (hi + CLEARANCE - (x_lead - rear)) / v)
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
-    acc, jrk = _concrete(acceleration), _concrete(jerk)
+    acc, jrk = concrete_value(acceleration), concrete_value(jerk)
     plan = RunPlan(dt=float(dt), block=int(field_every), duration=float(duration), x0=x_lead,
                    speed=v, rear=rear, track_start=track.x_start, track_end=track.x_end,
                    acceleration=0.0 if acc is None else float(acc),
@@ -305,14 +305,14 @@ def plan_run(track, vehicle, *, x0, speed, dt=DEFAULT_DT, duration=None, field_e
 
 @functools.partial(jax.jit, static_argnames=("modes", "dt", "n_blocks", "block", "checkpoint"))
 def _run(scenario, X0, init_result, *, modes, dt, n_blocks, block, checkpoint):
-    model = _Model(scenario, modes, dt)
+    model = Model(scenario, modes, dt)
     V0 = jnp.zeros_like(X0)
     _, outs, flds = zhai_integrate(model.accel_at, model.fields, X0, V0, dt=dt,
                                    n_blocks=n_blocks, block=block, checkpoint=checkpoint,
                                    inputs=model.under_wheels)
     nt = n_blocks * block
     geo = scenario.track.geometry
-    series = _unpack_series(outs, scenario.vehicle)
+    series = unpack_series(outs, scenario.vehicle)
     # a point at offset a (forward +) of the body centre moves by Z + a * beta
     series["carbody_acc_bogie"] = (series["carbody_acc"][..., None]
                                    + scenario.vehicle.floor_arms()
@@ -336,7 +336,7 @@ def _series_layout(vehicle):
             ("max_fastener_force", 1, ()), ("max_subgrade_force", 1, ()))
 
 
-def _unpack_series(rows, vehicle):
+def unpack_series(rows, vehicle):
     out, col = {}, 0
     for name, width, shape in _series_layout(vehicle):
         out[name] = rows[:, col:col + width].reshape((rows.shape[0],) + shape)
@@ -345,10 +345,10 @@ def _unpack_series(rows, vehicle):
 
 
 @functools.partial(jax.jit, static_argnames=("modes", "condensed"))
-def _initial_state(scenario, *, modes, condensed=False):
+def initial_state(scenario, *, modes, condensed=False):
     """The modal model's static equilibrium with the vehicle on it (the time step plays no
-    part); ``condensed``: by ``_Model._modal_static_condensed`` (plain calls only)."""
-    return _Model(scenario, modes, DEFAULT_DT).initial_state(condensed)
+    part); ``condensed``: by ``Model._modal_static_condensed`` (plain calls only)."""
+    return Model(scenario, modes, DEFAULT_DT).initial_state(condensed)
 
 
 def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
@@ -375,11 +375,11 @@ def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
     """
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     if X0 is None:
-        X0, _ = _initial_state(scenario, modes=modes, condensed=True)
+        X0, _ = initial_state(scenario, modes=modes, condensed=True)
     w2, c_top, residual = (float(v) for v in _top_mode(
         scenario, X0, modes=modes, steps=min(LANCZOS_STEPS, int(np.size(X0)))))
     if not residual <= LANCZOS_TOL * abs(w2):  # not converged (or NaN): the dense way
-        K, C, m, _ = _linearised(scenario, X0, modes=modes)
+        K, C, m, _ = linearised(scenario, X0, modes=modes)
         K, C, m = np.asarray(K), np.asarray(C), np.asarray(m)
         s = 1.0 / np.sqrt(m)
         Ks = s[:, None] * K * s[None, :]
@@ -415,7 +415,7 @@ def _top_mode(scenario, X0, *, modes, steps):
     Every product with the stiffness is a JVP and its transpose at ``X0``, so no
     Jacobian is formed: some 10 ms for the paper's model against 25 ms for the Jacobians
     and 15 ms for ``_highest_mode`` on them, which a plain ``simulate`` paid every call."""
-    model = _Model(scenario, modes, DEFAULT_DT)
+    model = Model(scenario, modes, DEFAULT_DT)
     V0 = jnp.zeros_like(X0)
     m = model.mass_vector()
     root, inv_root = jnp.sqrt(m), 1.0 / jnp.sqrt(m)
@@ -485,10 +485,10 @@ def _highest_mode(A, tol=1e-13, check_every=10):
 
 
 @functools.partial(jax.jit, static_argnames=("modes",))
-def _linearised(scenario, X0, *, modes):
+def linearised(scenario, X0, *, modes):
     """``K, C, m, B`` of the model linearised at ``X0`` (vehicle standing at x0):
     m x'' + C x' + K x = B r, r (n_wheels,) m an extra rail irregularity under each wheel."""
-    model = _Model(scenario, modes, DEFAULT_DT)
+    model = Model(scenario, modes, DEFAULT_DT)
     V0 = jnp.zeros_like(X0)
     m = model.mass_vector()
     KX = jax.jacfwd(lambda X: model.accel(X, V0, 0)[0])(X0)
@@ -504,7 +504,7 @@ class _UnderWheels(NamedTuple):
     irregularity: jnp.ndarray  # (..., n_wheels) m, the rail irregularity there
 
 
-class _Model:
+class Model:
     """The vehicle on the modal track: wheel-rail coupling, one step, the initial state.
 
     The track's part (state layout, spring forces, modal accelerations) is the
@@ -547,7 +547,7 @@ class _Model:
         return jnp.concatenate([jnp.ones(self.n_track), self.vehicle.mass_vector()])
 
     def wheel_x(self, n):
-        return self.x0 + self.offsets + _travel(self.speed, self.acceleration, self.jerk,
+        return self.x0 + self.offsets + travel(self.speed, self.acceleration, self.jerk,
                                                 n * self.dt)
 
     def irregularity_at(self, x):

@@ -37,9 +37,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._pytree import _concrete, check_range, pytree_dataclass, readable_errors, static
+from ._pytree import check_range, concrete_value, pytree_dataclass, readable_errors, static
 from ._types import KeyLike, Profile, RealArrayLike
-from .dynamics import DEFAULT_DT, _Model, _travel, _unpack_series, carbody_acc_at, check_time_step
+from .dynamics import DEFAULT_DT, Model, carbody_acc_at, check_time_step, travel, unpack_series
 from .integrator import zhai_integrate
 from .irregularity import Irregularity, sample_irregularity
 
@@ -163,21 +163,21 @@ def _schedule(track, rear, *, x0, speed, acceleration, jerk, dt, duration, hop, 
                              f"acceleration {acceleration:g} m/s^2, jerk {jerk:g} m/s^3); "
                              "jaxtrack models a train moving forward")
         v = speed + t * (acceleration + 0.5 * jerk * t)
-        lead = x0 + _travel(speed, acceleration, jerk, t)
+        lead = x0 + travel(speed, acceleration, jerk, t)
         acc_h, jerk_h = acceleration + jerk * t[:-1], np.full(n_hops, float(jerk))
     else:
         lead, v, acc_h, jerk_h = _trajectory_hops(trajectory, t)
     period = float(track.slab_period)
     start = track.x_start + behind + rear  # the leading wheelset's place at a hop start
     offsets = period * np.floor((lead[:-1] - start) / period + 1e-9)
-    travel = np.max(lead[1:] - lead[:-1])
+    hop_run = np.max(lead[1:] - lead[:-1])
     room = track.x_end - ahead - (start + period)
-    if travel > room:
+    if hop_run > room:
         raise ValueError(
-            f"hop: the vehicle runs up to {travel:.4g} m per hop, but its segment "
+            f"hop: the vehicle runs up to {hop_run:.4g} m per hop, but its segment "
             f"({track.length:g} m, {behind:g} m behind the rear wheelset, {ahead:g} m ahead "
             f"of the leading one) leaves room for {max(room, 0.0):.4g} m; hop must be <= "
-            f"{max(room, 0.0) / (travel / (hop_steps * dt)):.3g} s, or lay a longer segment")
+            f"{max(room, 0.0) / (hop_run / (hop_steps * dt)):.3g} s, or lay a longer segment")
     moves_m = np.diff(offsets, prepend=offsets[0])
     slabs = np.rint(moves_m / period).astype(int)
     shifts, moves = np.unique(slabs, return_inverse=True)  # slabs[0] = 0: the first hop
@@ -314,7 +314,7 @@ def _check_reach(scenario, reach):
     lo, hi = reach
     section = scenario.section
     if section is not None:
-        a, b = (_concrete(v) for v in section)
+        a, b = (concrete_value(v) for v in section)
         if a is not None and b is not None and (a < lo or b > hi):
             raise ValueError(f"settlement section [{float(a):g}, {float(b):g}] m must lie "
                              f"within the stretch the run's segments cover, [{lo:g}, {hi:g}] m")
@@ -335,7 +335,7 @@ def _hop_scenario(scenario, offset, x_local, speed, acceleration, jerk):
 
 @functools.partial(jax.jit, static_argnames=("modes",))
 def _start(scenario, *, modes):
-    return _Model(scenario, modes, DEFAULT_DT).initial_state()
+    return Model(scenario, modes, DEFAULT_DT).initial_state()
 
 
 def _hand_over(tm, X, moved_slabs, P_r, P_b):
@@ -352,7 +352,7 @@ def _hand_over(tm, X, moved_slabs, P_r, P_b):
 @functools.partial(jax.jit, static_argnames=("modes", "dt", "hop_steps", "save_every"))
 def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, save_every):
     offsets, moves, x_local, speed, acceleration, jerk = hops
-    first = _Model(_hop_scenario(scenario, offsets[0], x_local[0], speed[0], acceleration[0],
+    first = Model(_hop_scenario(scenario, offsets[0], x_local[0], speed[0], acceleration[0],
                                  jerk[0]), modes, dt)
     S0, _ = first.track_at_rest()
     A0 = first.accel(X0, jnp.zeros_like(X0), 0)[0]
@@ -362,7 +362,7 @@ def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, sav
     def hop(carry, xs):
         X, V, A, S_old = carry
         offset, move, x_l, v, a, j = xs
-        model = _Model(_hop_scenario(scenario, offset, x_l, v, a, j), modes, dt)
+        model = Model(_hop_scenario(scenario, offset, x_l, v, a, j), modes, dt)
         S_new, result = model.track_at_rest()
         moved = shifts[move]
         track = _hand_over(model.tm, (X[:nt] - S_old, V[:nt], A[:nt]), moved, P_r[move],
@@ -379,7 +379,7 @@ def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, sav
 
     _, (rows, results) = jax.lax.scan(hop, (X0, jnp.zeros_like(X0), A0, S0), hops)
     rows = rows.reshape((-1, rows.shape[-1]))
-    series = _unpack_series(rows, scenario.vehicle)
+    series = unpack_series(rows, scenario.vehicle)
     series["carbody_acc_bogie"] = (series["carbody_acc"][..., None]
                                    + scenario.vehicle.floor_arms()
                                    * series["carbody_pitch_acc"][..., None])
@@ -403,7 +403,7 @@ def line_reach(scenario: Scenario, *, duration: float, dt: float = DEFAULT_DT,
 
 def _plan(scenario, *, duration, dt, hop, save_every, behind, ahead, trajectory):
     if trajectory is None:
-        concrete = [_concrete(v) for v in (scenario.x0, scenario.speed, scenario.acceleration,
+        concrete = [concrete_value(v) for v in (scenario.x0, scenario.speed, scenario.acceleration,
                                            scenario.jerk)]
         if any(v is None for v in concrete):
             raise ValueError("simulate_line needs concrete x0, speed, acceleration and jerk "
@@ -532,7 +532,7 @@ def synthesize_line(settlement: AbstractSettlement, *, speed: float | None = Non
                         settlement=settlement, speed=v_start,
                         contact=ExactContact() if contact is None else contact,
                         irregularity=irregularity,
-                        x0=x0 - _travel(v_start, acc, 0.0, t_lead), acceleration=acc)
+                        x0=x0 - travel(v_start, acc, 0.0, t_lead), acceleration=acc)
     scenario.vehicle.check_sensor(sensor_offset, sensor_car)
     if irregularity_key is not None:
         if irregularity is not None:
@@ -549,7 +549,7 @@ def synthesize_line(settlement: AbstractSettlement, *, speed: float | None = Non
         sigma = noise * float(np.sqrt(np.mean(clean**2)))
         clean = clean + sigma * np.asarray(jax.random.normal(key, (n,), dtype=clean.dtype))
     t = np.arange(n) / rate
-    position = (x0 + _travel(speed, acc, 0.0, t) if run is None
+    position = (x0 + travel(speed, acc, 0.0, t) if run is None
                 else np.asarray(r.wheel_x[n_lead:n_lead + n, 0]))
     return Record(time=t_first + t, acc=clean, position=position,
                   source="synthetic line record")

@@ -18,7 +18,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._pytree import _concrete, check_finite, check_positive, check_range, pytree_dataclass, static
+from ._pytree import (
+    check_finite,
+    check_positive,
+    check_range,
+    concrete_value,
+    pytree_dataclass,
+    static,
+)
 from ._types import ArrayLike
 
 __all__ = [
@@ -132,7 +139,7 @@ class FreeFormSettlement(AbstractSettlement):
             raise ValueError(
                 f"FreeFormSettlement window must have stop > start; got [{self.start}, {self.stop}] m"
             )
-        arr = _concrete(self.values)
+        arr = concrete_value(self.values)
         if arr is not None and arr.ndim != 1:
             raise ValueError(f"FreeFormSettlement.values must be 1-D; got shape {arr.shape}")
 
@@ -186,7 +193,7 @@ def check_on_track(settlement, track) -> None:
     section = getattr(settlement, "section", None)
     if section is None:
         return
-    lo, hi = (_concrete(v) for v in section)
+    lo, hi = (concrete_value(v) for v in section)
     if lo is None or hi is None:
         return
     if lo < track.x_start or hi > track.x_end:

@@ -179,7 +179,7 @@ def sweep(
     grid = np.stack(np.meshgrid(amplitudes, wavelengths, speeds, indexing="ij"), -1)
     cases = grid.transpose(2, 1, 0, 3).reshape(-1, 3)  # speed-major, then wavelength, amplitude
     params = (track, vehicle, contact, hertz)
-    values, seconds = _run_batched(params, static, cases, chunk_size, memory_budget, progress)
+    values, seconds = run_batched(params, static, cases, chunk_size, memory_budget, progress)
     shape = (speeds.size, wavelengths.size, amplitudes.size)
     metrics = {name: values[:, i].reshape(shape) for i, name in enumerate(SWEEP_METRICS)}
     return SweepResult(amplitudes, wavelengths, speeds, metrics, float(duration), seconds)
@@ -243,7 +243,7 @@ def _bytes_per_case(track, modes, duration, dt):
     return 2 * 8 * floats
 
 
-def _run_batched(params, static, cases, chunk_size, memory_budget, progress, *, batch=None,
+def run_batched(params, static, cases, chunk_size, memory_budget, progress, *, batch=None,
                  label="sweep"):
     """``batch(cases, *params, mesh=, **static)`` over ``cases`` in chunks sized to the memory
     budget, each chunk's batch axis sharded over every device (and process)."""

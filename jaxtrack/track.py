@@ -272,7 +272,7 @@ class Track(AbstractTrack):
 
     @property
     def geometry(self) -> TrackGeometry:
-        return _geometry(*self._geometry_key)
+        return build_geometry(*self._geometry_key)
 
     @property
     def _geometry_key(self) -> tuple:
@@ -319,7 +319,7 @@ class Track(AbstractTrack):
 
 
 @functools.lru_cache(maxsize=64)
-def _geometry(n_slabs, x_start, period, slab_length, n1, fastener_spacing, n2, grid):
+def build_geometry(n_slabs, x_start, period, slab_length, n1, fastener_spacing, n2, grid):
     def on_grid(value, what):
         k = round(value / grid)
         if abs(value - k * grid) > 1e-9 * max(1.0, abs(value)):

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._pytree import _concrete, check_positive, check_range, pytree_dataclass
+from ._pytree import check_positive, check_range, concrete_value, pytree_dataclass
 
 __all__ = ["AbstractVehicle", "Vehicle", "Train", "VEHICLES", "vehicle_preset",
            "vehicle_accelerations", "vehicle_static_state", "wheel_offsets", "floor_arms",
@@ -201,7 +201,7 @@ class Vehicle(AbstractVehicle):
             check_positive(f"Vehicle.{name}", getattr(self, name))
         for name in ("primary_damping", "secondary_damping"):
             check_range(f"Vehicle.{name}", getattr(self, name), 0.0)
-        lc = _concrete(self.bogie_distance)
+        lc = concrete_value(self.bogie_distance)
         check_range("Vehicle.floor_inboard", self.floor_inboard, 0.0,
                     0.5 * float(lc) if lc is not None else math.inf, unit="m")
 
@@ -262,8 +262,8 @@ class Train(AbstractVehicle):
     def __post_init__(self):
         if len(self.cars) < 1 or not all(isinstance(c, Vehicle) for c in self.cars):
             raise ValueError("Train.cars must be a non-empty tuple of Vehicle")
-        lead = _concrete(self.cars[0].bogie_distance)
-        wb = _concrete(self.cars[0].wheelbase)
+        lead = concrete_value(self.cars[0].bogie_distance)
+        wb = concrete_value(self.cars[0].wheelbase)
         lo = float(lead + wb) if lead is not None and wb is not None else 0.0
         check_range("Train.car_spacing", self.car_spacing, lo, lo_open=True, unit="m "
                     "(longer than a car's wheelsets span)")

@@ -96,14 +96,14 @@ def test_the_plain_call_s_condensed_initial_state_is_the_traced_one_s():
     condensation deadlocked jaxlib's CPU runtime under vmap). Both give one state and a
     converged contact iteration: over the paper's settlement with the car beside it, and
     with a wheelset over a deeper, shorter one under the smooth law."""
-    from jaxtrack.dynamics import _initial_state
+    from jaxtrack.dynamics import initial_state
 
     for scenario in (jt.Scenario(TRACK, VEHICLE, SETTLED),
                      jt.Scenario(TRACK, VEHICLE, jt.CosineSettlement(0.015, 8.0, 70.0), x0=66.0,
                                  contact=jt.SmoothContact(1e-6))):
         scenario = scenario.replace(hertz=scenario.wheel_rail)
         modes = TRACK.default_modes()
-        (a, ra), (b, rb) = (_initial_state(scenario, modes=modes, condensed=c)
+        (a, ra), (b, rb) = (initial_state(scenario, modes=modes, condensed=c)
                             for c in (True, False))
         assert int(ra) == int(rb) == 0
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0,
@@ -147,14 +147,14 @@ def test_the_time_step_check_s_top_mode_is_the_dense_linearisation_s(monkeypatch
     the settled track, contact lost over the basin. Too few steps to converge, it falls
     back to the dense way, with the same answer."""
     from jaxtrack import dynamics
-    from jaxtrack.dynamics import _initial_state, _linearised, _top_mode, check_time_step
+    from jaxtrack.dynamics import _top_mode, check_time_step, initial_state, linearised
     from jaxtrack.integrator import zhai_stability_limit
 
     scenario = jt.Scenario(TRACK, VEHICLE, SETTLED)
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     modes = TRACK.default_modes()
-    X0, _ = _initial_state(scenario, modes=modes)
-    K, C, m, _ = (np.asarray(a) for a in _linearised(scenario, X0, modes=modes))
+    X0, _ = initial_state(scenario, modes=modes)
+    K, C, m, _ = (np.asarray(a) for a in linearised(scenario, X0, modes=modes))
     s = 1.0 / np.sqrt(m)
     Ks, Cs = (s[:, None] * A * s[None, :] for A in (K, C))
     lam, vecs = np.linalg.eigh(0.5 * (Ks + Ks.T))

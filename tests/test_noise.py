@@ -34,7 +34,7 @@ def test_a_drifting_record_s_mixture_spectrum_keeps_a_matched_filter_calibrated(
     middle. The spectrum at the middle speed alone lets the fastest stretch's response
     past its band edge and the moved wheel-distance notches through: at the end of a
     2.4 % range (the scan's former bins) the variance doubled."""
-    from jaxtrack.inference.noise import _autocovariance, transfer_function
+    from jaxtrack.inference.noise import autocovariance, transfer_function
 
     s = jt.Scenario(TRACK, jt.Vehicle(), contact=jt.SmoothContact())
     transfer = transfer_function(s, modes=COARSE)
@@ -47,10 +47,10 @@ def test_a_drifting_record_s_mixture_spectrum_keeps_a_matched_filter_calibrated(
         return irregularity_response_psd(s.replace(speed=v), transfer=transfer, **kw)
 
     centre = psd(vm)
-    white = 1e-3 * _autocovariance(*centre, np.zeros(1))[0]
+    white = 1e-3 * autocovariance(*centre, np.zeros(1))[0]
 
     def cov(spectrum):
-        c = _autocovariance(*spectrum, k / rate)
+        c = autocovariance(*spectrum, k / rate)
         return c[np.abs(k[:, None] - k[None, :])] + white * np.eye(n)
 
     pulses = [np.exp(-((k / rate - 0.6) / w) ** 2) for w in (0.005, 0.02, 0.08)]

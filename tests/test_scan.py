@@ -12,6 +12,7 @@ import pytest
 
 import jaxtrack as jt
 from jaxtrack.cli import main
+from jaxtrack.inference.scan import calibration, detection, model, pipeline, refinement
 from jaxtrack.summary import SCAN_COLUMNS
 
 sc = importlib.import_module("jaxtrack.inference.scan")
@@ -21,7 +22,7 @@ def test_correlation_is_every_window_dot_product():
     rng = np.random.default_rng(0)
     y, H = rng.normal(size=300), rng.normal(size=(3, 40))
     direct = np.array([[h @ y[k:k + 40] for k in range(261)] for h in H])
-    np.testing.assert_allclose(np.asarray(sc._correlate(jnp.asarray(y), jnp.asarray(H))), direct,
+    np.testing.assert_allclose(np.asarray(model.correlate(jnp.asarray(y), jnp.asarray(H))), direct,
                                atol=1e-10)
 
 
@@ -37,7 +38,7 @@ def test_statistic_is_the_gls_likelihood_ratio():
                         np.zeros(5)])
     H = np.linalg.solve(Sigma, m)[None, :]
     E = np.array([m @ H[0]])
-    stat, which, _ = sc._statistic(jnp.asarray(y), jnp.asarray(H), jnp.asarray(E))
+    stat, which, _ = model.statistic(jnp.asarray(y), jnp.asarray(H), jnp.asarray(E))
     cs = np.linspace(0.0, 3.0, 30001)
 
     def quad(r):
@@ -47,7 +48,7 @@ def test_statistic_is_the_gls_likelihood_ratio():
     lr = quad(w) - min(quad(w - c * m) for c in cs)
     np.testing.assert_allclose(float(stat[0]), lr, rtol=1e-6)
     # a window the template anti-correlates with is no settlement: 0, not a negative one
-    neg = sc._statistic(jnp.asarray(-y), jnp.asarray(H), jnp.asarray(E))[0]
+    neg = model.statistic(jnp.asarray(-y), jnp.asarray(H), jnp.asarray(E))[0]
     assert float(neg[0]) == 0.0
 
 
@@ -66,7 +67,7 @@ def test_a_leftover_lifts_the_square_root_statistic_by_at_most_its_whitened_size
     L = np.linalg.cholesky(Sigma)
 
     def root_lr(w):
-        return float(np.sqrt(sc._statistic(jnp.asarray(np.concatenate([w, [0.0]])),
+        return float(np.sqrt(model.statistic(jnp.asarray(np.concatenate([w, [0.0]])),
                                            jnp.asarray(H), jnp.asarray(E))[0][0]))
 
     for _ in range(200):
@@ -77,16 +78,16 @@ def test_a_leftover_lifts_the_square_root_statistic_by_at_most_its_whitened_size
                                root_lr(y) + np.sqrt(0.04 * m @ np.linalg.solve(Sigma, m)),
                                rtol=1e-12)
 
-    known = {"centre_m": 100.0, "wavelength_m": 10.0, "statistic": 400.0, "_error": 0.1}
+    known = detection.Detection(100.0, 0.0, 10.0, 400.0, error=0.1)
     bound = (0.1 * 20.0 + np.sqrt(16.0)) ** 2  # 36: threshold 16
     for stat, apart, merged in ((0.99 * bound, 50.0, True), (1.01 * bound, 50.0, False),
                                 (1.01 * bound, 5.0, True), (0.99 * bound, 120.0, False)):
-        new = {"centre_m": 100.0 + apart, "wavelength_m": 8.0, "statistic": stat}
-        assert sc._same(known, new, 110.0, 16.0) is merged, (stat, apart)
+        new = detection.Detection(100.0 + apart, 0.0, 8.0, stat, error=0.25)
+        assert detection.same(known, new, 110.0, 16.0) is merged, (stat, apart)
 
 
 def test_the_calibration_s_greedy_pass_merges_by_the_scan_s_rule():
-    """_greedy_heights on a white-noise-free record with two template-shaped peaks 60 samples
+    """greedy_heights on a white-noise-free record with two template-shaped peaks 60 samples
     apart (within reach): LR 400 and a smaller one, which counts only past
     (error x 20 + sqrt(floor))^2 — 36 with a fit's error (0.1), 81 with a template's (0.25)."""
     n = 40
@@ -99,12 +100,12 @@ def test_the_calibration_s_greedy_pass_merges_by_the_scan_s_rule():
         y[160:160 + n] += np.sqrt(small / E) * m
 
         def local(r, s0, s1):
-            st, which, a = (np.asarray(q) for q in sc._statistic(
+            st, which, a = (np.asarray(q) for q in model.statistic(
                 jnp.asarray(r), jnp.asarray(m[None]), jnp.asarray([E])))
             return st[s0:s1], which[s0:s1], a[0, s0:s1] / E
 
         st, which, amp = local(y, 0, y.size - n + 1)
-        return sc._greedy_heights(y, st, which, amp, m[None], 16.0, spacing=1.0, reach=100.0,
+        return calibration.greedy_heights(y, st, which, amp, m[None], 16.0, spacing=1.0, reach=100.0,
                                   wavelengths=np.array([5.0]), local=local, error=error)
 
     np.testing.assert_allclose(heights(30.0, 0.1), [400.0], rtol=1e-9)
@@ -116,17 +117,17 @@ def test_the_calibration_s_greedy_pass_merges_by_the_scan_s_rule():
 def test_calibration_records_have_the_spectrum_s_covariance():
     """FFT synthesis from a one-sided PSD (a resonance at 2 Hz, white noise added): the lag
     covariances of 4000 records (one vmapped draw) against the spectrum's own
-    autocovariance (``noise._autocovariance``) plus the white variance at lag 0, within 5
+    autocovariance (``noise.autocovariance``) plus the white variance at lag 0, within 5
     standard errors."""
-    from jaxtrack.inference.noise import _autocovariance
+    from jaxtrack.inference.noise import autocovariance
 
     rate, length = 100.0, 128
     df = 0.01
     f = 0.2 + df * (np.arange(2000) + 0.5)
     S = 1.0 / ((f**2 - 4.0) ** 2 + (0.4 * f) ** 2)
-    eig = sc._circulant_eigenvalues(f, df, S, rate, 1024) + 0.1
-    ys = np.asarray(sc._gaussian_records(jax.random.PRNGKey(0), eig, 4000, length))
-    target = _autocovariance(f, df, S, np.arange(length) / rate)
+    eig = calibration.circulant_eigenvalues(f, df, S, rate, 1024) + 0.1
+    ys = np.asarray(calibration.gaussian_records(jax.random.PRNGKey(0), eig, 4000, length))
+    target = autocovariance(f, df, S, np.arange(length) / rate)
     target[0] += 0.1
     for lag in (0, 1, 10, 40):
         prod = ys[:, :length - lag] * ys[:, lag:]
@@ -137,19 +138,20 @@ def test_calibration_records_have_the_spectrum_s_covariance():
 def test_threshold_counts_peaks_per_km():
     heights = [[9.0, 1.0], [3.0], [7.0, 2.0], [0.5]]  # four settlement-free km
     # 0.5 per km over 4 km: two peaks above the threshold, so the third highest
-    assert sc._threshold(heights, 0.5) == 3.0
-    assert sc._exceedance(heights, 7.0) == 0.5
-    assert sc._exceedance(heights, 100.0) == 0.25  # at least 1 / km
+    assert calibration.threshold(heights, 0.5) == 3.0
+    assert calibration.exceedance(heights, 7.0) == 0.5
+    assert calibration.exceedance(heights, 100.0) == 0.25  # at least 1 / km
     with pytest.raises(ValueError, match="calibration_km"):
-        sc._threshold(heights, 0.1)
+        calibration.threshold(heights, 0.1)
 
 
 def test_gaps_split_the_record_and_short_stretches_are_skipped():
     t = np.concatenate([np.arange(1000), 1010 + np.arange(50), 1100 + np.arange(400)]) * 0.002
     rec = jt.Record(time=t, acc=np.zeros(t.size), position=80.0 * t)
-    pieces, gaps, short, _ = sc._pieces(rec, 300)
-    assert pieces == [(0, 1000), (1050, 1450)]
-    assert short == [(1000, 1050)]
+    line = model.Line.of(rec, 300, np.full(t.size, 80.0))
+    pieces, gaps, short = line.pieces, line.gaps, line.short
+    assert pieces == ((0, 1000), (1050, 1450))
+    assert short == ((1000, 1050),)
     assert len(gaps) == 2 and gaps[0] == (pytest.approx(1.998), pytest.approx(2.02))
 
 
@@ -181,19 +183,19 @@ def test_a_record_without_measurable_sensor_noise_is_refused():
     mean = float(np.mean(lam))
     f = sc.MIN_SENSOR_SHARE
     with pytest.raises(ValueError, match="no sensor noise the scan can measure"):
-        sc._check_sensor_floor(rec, 1.0, 0.999 * f / (1.0 - f) * mean, lam)
-    sc._check_sensor_floor(rec, 1.0, 1.001 * f / (1.0 - f) * mean, lam)
+        pipeline._check_sensor_floor(rec, 1.0, 0.999 * f / (1.0 - f) * mean, lam)
+    pipeline._check_sensor_floor(rec, 1.0, 1.001 * f / (1.0 - f) * mean, lam)
     # residuals drawn with no white part: ML puts the sensor at its floor, which is refused
     rng = np.random.default_rng(0)
     c2 = lam * rng.chisquare(1, size=(400, lam.size))
     scale, sensor_var = ml_levels(c2, np.broadcast_to(lam, c2.shape))
     with pytest.raises(ValueError, match="no sensor noise"):
-        sc._check_sensor_floor(rec, scale, sensor_var, lam)
+        pipeline._check_sensor_floor(rec, scale, sensor_var, lam)
     # ... and with a white part of 1e-3 of the mean variance, accepted
     c2 = (lam + 1e-3 * mean) * rng.chisquare(1, size=(400, lam.size))
-    sc._check_sensor_floor(rec, *ml_levels(c2, np.broadcast_to(lam, c2.shape)), lam)
+    pipeline._check_sensor_floor(rec, *ml_levels(c2, np.broadcast_to(lam, c2.shape)), lam)
     with pytest.raises(ValueError, match="no sensor noise"):
-        sc._check_sensor_floor(rec, 0.0, 0.0, lam)
+        pipeline._check_sensor_floor(rec, 0.0, 0.0, lam)
 
 
 @pytest.mark.slow
@@ -209,7 +211,7 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
     Every detection's fit after the first runs the first one's compiled programs: the
     process keeps no new memory mappings of compiled code per detection (a program keeps
     ~1 000; a long scan that compiled per detection reached vm.max_map_count and died)."""
-    maps, response = [], sc._response
+    maps, response = [], refinement.response
 
     def counted(*args, **kw):  # the fitted response: the last thing a detection's fit runs
         out = response(*args, **kw)
@@ -217,15 +219,15 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
             maps.append(sum(1 for _ in fh))
         return out
 
-    monkeypatch.setattr(sc, "_response", counted)
-    model = ["--resolution", "coarse"]
+    monkeypatch.setattr(refinement, "response", counted)
+    preset = ["--resolution", "coarse"]
     record = tmp_path / "line.csv"
     assert main(["synth", "--line-m", "450", "--amplitude-mm", "8,6", "--wavelength-m", "12,18",
                  "--centre-m", "200,400", "--x0-m", "80", "--braking-m-s2", "0.25",
-                 "--noise", "0.05", "--irregularity", "chinese-hsr", *model,
+                 "--noise", "0.05", "--irregularity", "chinese-hsr", *preset,
                  "--out", str(record)]) == 0
     out = tmp_path / "scan"
-    assert main(["scan", str(record), "--calibration-km", "100", *model,
+    assert main(["scan", str(record), "--calibration-km", "100", *preset,
                  "--out", str(out)]) == 0
     with open(out / "settlements.csv") as fh:
         rows = list(csv.DictReader(fh))

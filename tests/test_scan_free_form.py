@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import jaxtrack as jt
+from jaxtrack.inference.scan import refinement
 
 sc = importlib.import_module("jaxtrack.inference.scan")
 
@@ -24,17 +25,17 @@ def test_free_form_summary_and_its_standard_deviations():
     prof = jt.FreeProfile((40.0, 64.0))
     nodes = np.asarray(prof.nodes)
     depths = np.asarray(jt.CosineSettlement(0.009, 12.0, 52.3)(jnp.asarray(nodes)))
-    top, centre, wave = sc._free_summary(nodes, depths)
+    top, centre, wave = refinement.free_summary(nodes, depths)
     assert abs(top - 0.009) < 0.009 * (1 - np.cos(np.pi / 12.0))  # half a node off the top
     assert abs(centre - 52.3) < 0.05 and abs(wave - 12.0) < 0.3
     rng = np.random.default_rng(3)
     A = rng.normal(size=(nodes.size, nodes.size))
     cov = 1e-8 * (A @ A.T / nodes.size + np.eye(nodes.size))  # ~0.1 mm per node, correlated
     result = SimpleNamespace(params=depths, cov=cov, profile=prof)
-    cols = sc._free_columns(result, shift=100.0)
+    cols = refinement.free_columns(result, shift=100.0)
     assert cols["centre_m"] == pytest.approx(centre + 100.0)
     draws = rng.multivariate_normal(depths, cov, size=4000)
-    summaries = np.array([sc._free_summary(nodes, d) for d in draws])
+    summaries = np.array([refinement.free_summary(nodes, d) for d in draws])
     for j, name, unit in ((0, "amplitude_mm", 1e3), (1, "centre_m", 1.0), (2, "wavelength_m", 1.0)):
         assert cols[name + "_std"] == pytest.approx(unit * summaries[:, j].std(), rel=0.1), name
 

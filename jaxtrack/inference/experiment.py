@@ -22,7 +22,7 @@ from jaxtyping import Array, Float
 
 from .._pytree import check_range, pytree_dataclass, static
 from ..contact import ExactContact, SmoothContact
-from ..dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, END_TOLERANCE, _travel, plan_run, simulate
+from ..dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, END_TOLERANCE, plan_run, simulate, travel
 from ..fixed_point import RESULTS
 from ..modal import ModeCounts
 from ..record import Record, speed_range
@@ -149,7 +149,7 @@ class Experiment:
 
     def position_at(self, t: RealArrayLike) -> jax.Array:
         """m, the leading wheelset at ``t`` s after the first sample."""
-        return self.x0 + _travel(self.speed, self.acceleration, self.jerk, t)
+        return self.x0 + travel(self.speed, self.acceleration, self.jerk, t)
 
     @property
     def speed_range(self):
@@ -189,7 +189,7 @@ class Experiment:
     def check_time_step(self, settlement: AbstractSettlement) -> None:
         """Refuse ``dt`` past the integrator's stability limit for this record's model with
         ``settlement`` (``dynamics.check_time_step``); the fit's compiled pieces cannot."""
-        from .dynamics import check_time_step
+        from ..dynamics import check_time_step
 
         check_time_step(_scenario(self.as_pass(), settlement), modes=self.modes, dt=self.dt)
 
@@ -408,7 +408,7 @@ def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | N
     check_range("duration", duration, 0.0, lo_open=True, unit="s")
     section = getattr(settlement, "section", None)
     if section is not None:
-        rear_end = x0 + _travel(speed, acc, 0.0, float(duration)) - rear
+        rear_end = x0 + travel(speed, acc, 0.0, float(duration)) - rear
         if float(section[0]) < x0 or float(section[1]) > rear_end:
             raise ValueError(
                 f"the record would not cover the section [{float(section[0]):g}, "
@@ -424,7 +424,7 @@ def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | N
     if v_start <= 0.0:
         raise ValueError(f"lead_in: with acceleration {acc:g} m/s^2 the train would have to "
                          f"start from rest or reverse {lead_in:g} m before x0")
-    start = x0 - _travel(v_start, acc, 0.0, t_lead)
+    start = x0 - travel(v_start, acc, 0.0, t_lead)
     draft = Record(time=t_model, acc=np.zeros(t_model.size), source="synthetic record")
     exp = Experiment.from_record(draft, speed=v_start, x0=start, track=track, vehicle=vehicle,
                                  modes=modes, dt=dt,
@@ -441,5 +441,5 @@ def synthesize(settlement: AbstractSettlement, *, speed: float, key: KeyLike | N
                                                              if jax.config.jax_enable_x64
                                                              else jnp.float32))
     return Record(time=t, acc=clean,
-                  position=x0 + _travel(speed, acc, 0.0, t) if with_position else None,
+                  position=x0 + travel(speed, acc, 0.0, t) if with_position else None,
                   source="synthetic record")

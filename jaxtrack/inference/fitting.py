@@ -335,7 +335,7 @@ def _screening(passes, data, screen):
     more modes, not both equal), else as they are."""
     if screen is None:
         return data, False
-    from .resolution import model_resolution
+    from ..resolution import model_resolution
 
     out, changed = [], False
     for e, d in zip(passes, data):

@@ -4,7 +4,7 @@ A car-body accelerometer record is ``a(t) = m(t; settlement) + e(t)``: the
 model's response to the settlement, plus the response to the track's random
 irregularity, plus sensor noise. The irregularity response is a stationary
 Gaussian process whose spectrum the model itself gives: the model linearised
-about the vehicle standing on the unsettled track (``dynamics._linearised``:
+about the vehicle standing on the unsettled track (``dynamics.linearised``:
 track modes, suspension, subgrade, Hertz springs at the static load) has a
 transfer function ``H_j(f)`` from a rail irregularity under wheel ``j`` to the
 car-body acceleration at the sensor; the wheels see the same profile delayed by
@@ -76,7 +76,7 @@ def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0, sensor_c
 def transfer_function(scenario, *, modes=None, sensor_offset=0.0, sensor_car=0):
     """``carbody_transfer`` as a function of the frequencies (Hz), the eigen-decomposition
     done once: the model is linearised standing, so it serves every speed."""
-    from ..dynamics import _initial_state, _linearised
+    from ..dynamics import initial_state, linearised
 
     vehicle = scenario.vehicle
     vehicle.check_sensor(sensor_offset, sensor_car)
@@ -84,8 +84,8 @@ def transfer_function(scenario, *, modes=None, sensor_offset=0.0, sensor_car=0):
     modes = track.default_modes() if modes is None else modes
     scenario = scenario.replace(hertz=scenario.wheel_rail, speed=jnp.asarray(scenario.speed),
                                 x0=jnp.asarray(scenario.x0))
-    X0, _ = _initial_state(scenario, modes=modes)
-    K, C, m, B = (np.asarray(a) for a in _linearised(scenario, X0, modes=modes))
+    X0, _ = initial_state(scenario, modes=modes)
+    K, C, m, B = (np.asarray(a) for a in linearised(scenario, X0, modes=modes))
     n = m.size
     n_track = n - vehicle.n_dof
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-K / m[:, None], -C / m[:, None]]])
@@ -149,7 +149,7 @@ def irregularity_response_psd(scenario, *, modes=None, sensor_offset=0.0, sensor
     return f, df, S
 
 
-def _autocovariance(f, df, S, lags):
+def autocovariance(f, df, S, lags):
     """R(tau) = integral of S(f) cos(2 pi f tau) df, at ``lags`` (s), in chunks."""
     lags = np.asarray(lags, float)
     out = np.empty(lags.shape)
@@ -191,9 +191,9 @@ class NoiseModel:
             # uniform sampling: R is Toeplitz, so n lags instead of n^2 (4000 frequencies
             # x 250 000 lags cost 15 s for a 1 s record at 500 Hz)
             k = np.arange(n)
-            R = _autocovariance(f, df, S, step * k)[np.abs(k[:, None] - k[None, :])]
+            R = autocovariance(f, df, S, step * k)[np.abs(k[:, None] - k[None, :])]
         else:
-            R = _autocovariance(f, df, S, np.abs(t[:, None] - t[None, :]))
+            R = autocovariance(f, df, S, np.abs(t[:, None] - t[None, :]))
         lam, U = np.linalg.eigh(0.5 * (R + R.T))
         return cls(np.clip(lam, 0.0, None), U, info=dict(info or {}))
 
