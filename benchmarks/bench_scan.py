@@ -2,17 +2,21 @@
 moving track segment's cost against one long track, measured in one run.
 
     python benchmarks/bench_scan.py [--resolution paper|coarse] [--records 3] [--null 40]
+                                    [--km 1] [--no-baseline]
 
 * **Line synthesis**: ``line.simulate_line`` over 2.5 s (210 m) on its 150 m segment
   against ``simulate`` on one 400 m track holding the same stretch (what a line run would
   cost without the moving segment; the ratio grows with the line's length).
 * **Scan**: ``--records`` synthetic 1 km records (three cosine settlements, amplitude
   5-12 mm, wavelength 8-20 m, at least 150 m apart, random irregularity, 5 % noise, from
-  300 km/h braking at 0.25 m/s^2; each from one continuous line run), scanned one by one
+  300 km/h braking at 0.25 m/s^2, 0.25 / K over K km; each from one continuous line run), scanned one by one
   in one process: km per minute, the share of the time spent compiling (JAX's compile
   events), peak memory, each settlement against the truth, and the highest peak each
   detection left within a window's reach once taken out, against what the side-lobe rule
   (``detection.same``: ``FIT_ERROR``) merges.
+* **Long records**: ``--km K`` makes each record K km long (three settlements per km);
+  the process's memory mappings are printed after every detection fit (flat after the
+  first few: each fit reuses the compiled programs of the first of its layout).
 * **Baseline**: the scan without templates, one ``fit`` (multi-start grid, correlated
   noise) per window of the record (windows half a scan window apart): two windows timed,
   the kilometre's windows extrapolated.
@@ -46,14 +50,19 @@ def _on_event(name, seconds, **_):
         _COMPILE.append(seconds)
 
 
-def _truths(rng):
+def _truths(rng, km=1):
     centres = []
-    while len(centres) < 3:
-        c = rng.uniform(250.0, 1000.0)
+    while len(centres) < 3 * km:
+        c = rng.uniform(250.0, 1000.0 * km)
         if all(abs(c - o) >= 150.0 for o in centres):
             centres.append(c)
     return tuple(jt.CosineSettlement(1e-3 * rng.uniform(5.0, 12.0), rng.uniform(8.0, 20.0), c)
                  for c in sorted(centres))
+
+
+def _map_count():
+    with open("/proc/self/maps") as fh:
+        return sum(1 for _ in fh)
 
 
 def _leftovers(res, false, truth):
@@ -80,10 +89,12 @@ def _leftovers(res, false, truth):
     return out
 
 
-def _record(key, settlement, model):
+def _record(key, settlement, model, km=1):
     k1, k2 = jax.random.split(key)
-    return synthesize_line(settlement, speed=300 / 3.6, length=1000.0, x0=150.0,
-                           acceleration=-0.25, noise=0.05, key=k1, irregularity_key=k2,
+    # braking that loses as much speed over the record as 0.25 m/s^2 over a km (3.6 %):
+    # one scan's windows are sized for its slowest speed and must fit the model track
+    return synthesize_line(settlement, speed=300 / 3.6, length=1000.0 * km, x0=150.0,
+                           acceleration=-0.25 / km, noise=0.05, key=k1, irregularity_key=k2,
                            **model)
 
 
@@ -131,6 +142,9 @@ def main():
     ap.add_argument("--records", type=int, default=3)
     ap.add_argument("--null", type=int, default=40)
     ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--km", type=int, default=1,
+                    help="km per record (three settlements per km); the process's memory "
+                         "mappings are printed after each detection fit")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
     jax.monitoring.register_event_duration_secs_listener(_on_event)
@@ -144,15 +158,27 @@ def main():
     rng = np.random.default_rng(0)
     rows, rates, compile_share, leftovers, thresholds = [], [], [], [], []
     for i in range(args.records):
-        truth = _truths(rng)
+        truth = _truths(rng, args.km)
         t0 = time.perf_counter()
-        rec = _record(jax.random.PRNGKey(100 + i), jt.SettlementSum(truth), synth_model)
+        rec = _record(jax.random.PRNGKey(100 + i), jt.SettlementSum(truth), synth_model,
+                      args.km)
         t_synth = time.perf_counter() - t0
         before = sum(_COMPILE)
         t0 = time.perf_counter()
+        maps = []
+
+        def count_maps(line, maps=maps, t0=t0):
+            if line.startswith("scan fits:"):  # one per detection fit
+                maps.append(_map_count())
+                print(f"  fit {len(maps)}: {time.perf_counter() - t0:.0f} s into the scan, "
+                      f"{maps[-1]} memory mappings", flush=True)
+
         res = sc.scan(rec, track=track, modes=modes, dt=dt, key=jax.random.PRNGKey(i),
-                      progress=None)
+                      progress=count_maps)
         seconds = time.perf_counter() - t0
+        if len(maps) > 3:
+            print(f"  memory mappings after fit 3: {maps[2]}, after the last ({len(maps)}): "
+                  f"{maps[-1]} ({(maps[-1] - maps[2]) / (len(maps) - 3):+.0f} per fit)")
         km = res.info["length_km"]
         thresholds.append(res.threshold)
         rates.append(km / seconds * 60.0)

@@ -50,7 +50,10 @@ _MODULES = {
     "SweepResult": "sweep",
     "settlement_limits": "sweep",
     "sweep": "sweep",
+    "AbstractTrack": "track",
+    "TRACKS": "track",
     "Track": "track",
+    "track_preset": "track",
     "VEHICLES": "vehicle",
     "AbstractVehicle": "vehicle",
     "Train": "vehicle",
@@ -83,7 +86,7 @@ if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
     )
     from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
     from .sweep import SweepResult, settlement_limits, sweep
-    from .track import Track
+    from .track import TRACKS, AbstractTrack, Track, track_preset
     from .vehicle import VEHICLES, AbstractVehicle, Train, Vehicle, vehicle_preset
     from .wheelrail import Hertz
 
@@ -150,7 +153,10 @@ __all__ = [
     "SmoothContact",
     "StaticResult",
     "SweepResult",
+    "AbstractTrack",
+    "TRACKS",
     "Track",
+    "track_preset",
     "UniformSettlement",
     "AbstractVehicle",
     "Train",

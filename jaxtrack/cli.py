@@ -104,6 +104,21 @@ def _add_settlement_args(p):
     p.add_argument("--contact", choices=("exact", "smooth"), default="exact",
                    help="subgrade contact law (default: exact, the paper's step law)")
     _add_smooth_width_arg(p)
+    _add_track_arg(p)
+
+
+def _add_track_arg(p):
+    from .track import TRACKS
+
+    p.add_argument("--track", choices=tuple(TRACKS), default="crts1",
+                   help="track family (track.TRACKS; default crts1: the paper's CRTS I slab "
+                        "track)")
+
+
+def _track_base(args):
+    from .track import track_preset
+
+    return track_preset(args.track)
 
 
 def _add_smooth_width_arg(p):
@@ -147,15 +162,15 @@ def _vehicle(args):
 def _static_case(args, vehicle=None):
     """Track, settlement, contact law and the static solve; with a ``vehicle``, the track and
     section are laid out for it (``scenario.layout_for``), else as given."""
-    from . import CosineSettlement, Track, solve_static
+    from . import CosineSettlement, solve_static
     from .contact import contact_law
     from .scenario import layout_for
 
     centre = args.centre_m
     if vehicle is None:
-        track = Track().centred_on(centre)
+        track = _track_base(args).centred_on(centre)
     else:
-        track, _, centre = layout_for(vehicle, args.wavelength_m, centre)
+        track, _, centre = layout_for(vehicle, args.wavelength_m, centre, base=_track_base(args))
     settlement = CosineSettlement(
         amplitude=args.amplitude_mm * 1e-3, wavelength=args.wavelength_m, centre=centre
     )
@@ -236,7 +251,7 @@ def _cmd_run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     vehicle = _train(args)
     track, settlement, law, static = _static_case(args, vehicle)
-    _, x0, _ = layout_for(vehicle, args.wavelength_m, args.centre_m)
+    _, x0, _ = layout_for(vehicle, args.wavelength_m, args.centre_m, base=_track_base(args))
     summary = {"static": static_summary(static), "dynamic": {}}
     irregularity = None
     if args.irregularity == "chinese-hsr":
@@ -335,7 +350,8 @@ def _cmd_sweep(args) -> int:
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = sweep(amplitudes, wavelengths, speeds, centre=args.centre_m,
-                   vehicle=_train(args), chunk_size=args.chunk_size)
+                   vehicle=_train(args), chunk_size=args.chunk_size,
+                   base_track=_track_base(args))
     limits = dict(DEFAULT_LIMITS)
     if args.max_carbody_acc is not None:
         limits[ACC_LIMIT_METRIC] = args.max_carbody_acc
@@ -391,6 +407,7 @@ def _add_model_args(p, slabs=None):
                         "(dt 2e-4 s, rail modes to 2.5 m; ~2%% off in car-body acceleration, "
                         "2.5x faster)")
     default = Track() if slabs is None else Track(n_slabs=slabs)
+    _add_track_arg(p)
     p.add_argument("--track-slabs", type=int, default=default.n_slabs,
                    help=f"track length in slabs of {default.slab_period:g} m, from x = "
                         f"{default.x_start:g} m (default {default.n_slabs}: {default.length:g} m)")
@@ -404,10 +421,9 @@ def _add_model_args(p, slabs=None):
 
 
 def _model(args):
-    from . import Track
     from .resolution import model_resolution
 
-    track = Track(n_slabs=args.track_slabs)
+    track = _track_base(args).with_periods(args.track_slabs)
     if args.slab_joint_m is not None:
         track = track.with_joint_at(args.slab_joint_m)
     modes, dt = model_resolution(track, args.resolution)
@@ -696,6 +712,7 @@ def _sweep_args(p):
                    help="limit on wheel unloading rate (default 0.6)")
     _add_vehicle_arg(p)
     _add_cars_arg(p)
+    _add_track_arg(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_sweep)
 

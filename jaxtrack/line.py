@@ -167,7 +167,7 @@ def _schedule(track, rear, *, x0, speed, acceleration, jerk, dt, duration, hop, 
         acc_h, jerk_h = acceleration + jerk * t[:-1], np.full(n_hops, float(jerk))
     else:
         lead, v, acc_h, jerk_h = _trajectory_hops(trajectory, t)
-    period = float(track.slab_period)
+    period = float(track.period)
     start = track.x_start + behind + rear  # the leading wheelset's place at a hop start
     offsets = period * np.floor((lead[:-1] - start) / period + 1e-9)
     hop_run = np.max(lead[1:] - lead[:-1])
@@ -300,8 +300,8 @@ def simulate_line(scenario: Scenario, *, duration: float, modes: ModeCounts | No
     check_time_step(first, modes=modes, dt=float(dt), X0=X0)
     L = float(track.length)
     tm_counts = (modes.rail, modes.base)
-    P_r = np.stack([_sine_shift(tm_counts[0], L, s * track.slab_period) for s in plan.shifts])
-    P_b = np.stack([_sine_shift(tm_counts[1], L, s * track.slab_period) for s in plan.shifts])
+    P_r = np.stack([_sine_shift(tm_counts[0], L, s * track.period) for s in plan.shifts])
+    P_b = np.stack([_sine_shift(tm_counts[1], L, s * track.period) for s in plan.shifts])
     hops = (jnp.asarray(plan.offsets), jnp.asarray(plan.moves), jnp.asarray(plan.x_local),
             jnp.asarray(plan.speed), jnp.asarray(plan.acceleration), jnp.asarray(plan.jerk))
     out = _run_line(scenario, X0, hops, jnp.asarray(P_r), jnp.asarray(P_b),

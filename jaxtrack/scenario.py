@@ -124,19 +124,21 @@ class Scenario:
 
 
 def layout_for(vehicle: AbstractVehicle, wavelength: float,
-               centre: float = 70.0) -> tuple[Track, float, float]:
+               centre: float = 70.0, base: AbstractTrack | None = None,
+               ) -> tuple[AbstractTrack, float, float]:
     """``(track, x0, centre)``: the paper's layout (x0 = 32.5 m, section centred at 70 m on a
     150 m track) moved and lengthened for a longer vehicle.
 
     The leading wheelset starts 37.5 m before the section centre, as in the paper; both
     shift forward until the rear wheelset starts ``REAR_MARGIN`` onto the track, and the
-    track grows until the whole run (the rear wheelset 20 m past the section) fits.
+    track grows by whole periods until the whole run (the rear wheelset 20 m past the
+    section) fits. ``base``: the track it starts from (default ``Track()``, the paper's).
     """
-    base = Track()
+    base = Track() if base is None else base
     rear = vehicle.wheelset_span
     shift = max(0.0, base.x_start + rear + REAR_MARGIN - DEFAULT_X0)
     centre = float(centre) + shift
     end = centre + 0.5 * float(wavelength) + CLEARANCE + rear + REAR_MARGIN
-    n_slabs = max(base.n_slabs, math.ceil((end - base.x_start) / base.slab_period))
-    return (dataclasses.replace(base, n_slabs=n_slabs).centred_on(centre),
+    n = max(base.n_periods, math.ceil((end - base.x_start) / base.period))
+    return (base.with_periods(n).centred_on(centre),
             DEFAULT_X0 + shift, centre)

@@ -65,7 +65,7 @@ def far_field_mask(track: Track, x, section) -> np.ndarray:
     on the spring forces.
     """
     geo = track.geometry
-    half = 0.5 * track.slab_period
+    half = 0.5 * track.period
     lo, hi = section if section is not None else (np.inf, -np.inf)
     keep = np.zeros(np.shape(x), bool)
     for c in geo.slab_centre:

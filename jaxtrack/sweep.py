@@ -31,8 +31,8 @@ from .modal import ModeCounts
 from .scenario import Scenario, layout_for
 from .settlement import CosineSettlement, check_on_track
 from .static import solve_static
-from .track import Track
-from .vehicle import Train, Vehicle
+from .track import AbstractTrack
+from .vehicle import AbstractVehicle, Vehicle
 from .wheelrail import Hertz
 
 __all__ = ["SweepResult", "sweep", "settlement_limits", "SWEEP_METRICS", "DEFAULT_LIMITS",
@@ -100,9 +100,10 @@ def sweep(
     wavelengths: RealArrayLike,
     speeds: RealArrayLike = (DEFAULT_SPEED,),
     *,
-    track: Track | None = None,
-    vehicle: Vehicle | Train | None = None,
+    track: AbstractTrack | None = None,
+    vehicle: AbstractVehicle | None = None,
     centre: float = 70.0,
+    base_track: AbstractTrack | None = None,
     contact: ContactLaw | None = None,
     x0: float | None = None,
     duration: float | None = None,
@@ -118,7 +119,8 @@ def sweep(
     over all its wheels and cars. Without a ``track``, the paper's layout is used,
     moved and lengthened for the vehicle as ``scenario.layout_for`` does (a single
     car: the 150 m track with a slab centred on ``centre``, x0 = 32.5 m); for a
-    train the section centre moves forward with it.
+    train the section centre moves forward with it. ``base_track``: the track that default
+    layout starts from (another family's, ``track.TRACKS``; default ``Track()``).
 
     ``duration`` defaults to the longest any case needs (slowest speed, longest
     wavelength: the last wheelset 20 m past the section, at least 1 s), so all
@@ -134,6 +136,7 @@ def sweep(
             end until the fastest case stays on it for the common duration.
         vehicle: a ``Vehicle`` or ``Train``; default CRH3.
         centre: m, the settlement's centre on the default layout.
+        base_track: the track the default layout starts from.
         contact: the subgrade law; default ``ExactContact()``.
         x0: m, the leading wheelset at t = 0; default the layout's.
         duration: s, every case's run; default above.
@@ -152,7 +155,8 @@ def sweep(
     vehicle = Vehicle() if vehicle is None else vehicle
     default_track = track is None
     if default_track:  # the paper's layout, lengthened for a train (scenario.layout_for)
-        track, x_layout, centre = layout_for(vehicle, float(wavelengths.max()), centre)
+        track, x_layout, centre = layout_for(vehicle, float(wavelengths.max()), centre,
+                                             base=base_track)
         x0 = x_layout if x0 is None else x0
     x0 = DEFAULT_X0 if x0 is None else x0
     contact = ExactContact() if contact is None else contact
@@ -288,13 +292,13 @@ def run_batched(params, static, cases, chunk_size, memory_budget, progress, *, b
 
 
 def _room_for_the_fastest(track, vehicle, *, x0, speed, dt, duration):
-    """The default track lengthened by whole slabs at its far end until the fastest case
+    """The default track lengthened by whole periods at its far end until the fastest case
     stays on it for the common duration (the slowest case's: at several speeds the
     fastest runs further than the layout, sized for one run past the section, holds)."""
     end = plan_run(track, vehicle, x0=x0, speed=speed, dt=dt, duration=duration,
                    check=False).end
-    extra = max(0, math.ceil((end - track.x_end) / track.slab_period - 1e-9))
-    return dataclasses.replace(track, n_slabs=track.n_slabs + extra) if extra else track
+    extra = max(0, math.ceil((end - track.x_end) / track.period - 1e-9))
+    return track.with_periods(track.n_periods + extra) if extra else track
 
 
 def settlement_limits(

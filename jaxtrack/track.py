@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from .contact import ContactLaw
     from .static import StaticResult
 
-__all__ = ["AbstractTrack", "Track", "TrackGeometry", "ASSUMED"]
+__all__ = ["AbstractTrack", "Track", "TrackGeometry", "ASSUMED", "TRACKS", "track_preset"]
 
 # Every number below that Table 2 does not give, with where it comes from.
 ASSUMED = {
@@ -124,6 +124,32 @@ class AbstractTrack(abc.ABC):
 
     @abc.abstractmethod
     def default_modes(self) -> ModeCounts: ...
+
+    # --- the periodic layout: the track is invariant under moves by whole periods, which
+    # line runs (the moving segment), sweeps (lengthening) and scans (model coordinates) use
+
+    @property
+    @abc.abstractmethod
+    def period(self) -> float:
+        """m, the layout's period (a slab and its joint, a sleeper bay, ...)."""
+
+    @property
+    @abc.abstractmethod
+    def n_periods(self) -> int:
+        """Whole periods from ``x_start`` to ``x_end``."""
+
+    @abc.abstractmethod
+    def with_periods(self, n: int) -> AbstractTrack:
+        """This track ``n`` periods long, from the same ``x_start``."""
+
+    @abc.abstractmethod
+    def with_joint_at(self, x: float) -> AbstractTrack:
+        """This track shifted by at most half a period so that a period starts at ``x`` (m):
+        the layout laid from a joint surveyed on the measured track."""
+
+    def centred_on(self, x: float) -> AbstractTrack:
+        """This track shifted by less than half a period so that a period is centred on ``x``."""
+        return self.with_joint_at(x - 0.5 * self.period)
 
     def end_line(self, settlement: Profile) -> Callable[[ArrayLike], Array]:
         """The straight line through ``settlement`` at the track ends (where the supports sit)."""
@@ -305,9 +331,16 @@ class Track(AbstractTrack):
     def default_modes(self) -> ModeCounts:
         return ModeCounts.for_track(self)
 
-    def centred_on(self, x: float) -> Track:
-        """This track shifted by less than half a slab so that a slab is centred on ``x``."""
-        return self.with_joint_at(x - 0.5 * self.slab_period)
+    @property
+    def period(self) -> float:
+        return float(self.slab_period)
+
+    @property
+    def n_periods(self) -> int:
+        return self.n_slabs
+
+    def with_periods(self, n: int) -> Track:
+        return dataclasses.replace(self, n_slabs=int(n))
 
     def with_joint_at(self, x: float) -> Track:
         """This track shifted by at most half a slab period so that a slab joint lies at ``x``
@@ -365,3 +398,15 @@ def build_geometry(n_slabs, x_start, period, slab_length, n1, fastener_spacing, 
     for arr in geo[2:]:
         arr.flags.writeable = False
     return geo
+
+
+# The track families by name, each a function of no arguments giving its default track
+# (the command line's --track). A variant is one more entry.
+TRACKS: dict[str, Callable[[], AbstractTrack]] = {"crts1": Track}
+
+
+def track_preset(name: str) -> AbstractTrack:
+    """The default track of the family called ``name`` (``TRACKS``: "crts1", the paper's)."""
+    if name not in TRACKS:
+        raise ValueError(f"track must be one of {', '.join(TRACKS)}; got {name!r}")
+    return TRACKS[name]()

@@ -31,6 +31,56 @@ def test_static_command_writes_its_files(tmp_path, capsys):
     assert "max_gap_mm" in capsys.readouterr().out
 
 
+def test_a_track_family_registered_with_one_line_is_every_command_s_track(tmp_path,
+                                                                         monkeypatch):
+    """``--track NAME`` takes the track from ``TRACKS``: a stiffer-subgrade variant
+    registered with one line is the static stage's track (its solve, not the paper's) and
+    the track that sweep, fit and scan are given (those three replaced: only their
+    arguments are looked at)."""
+    import functools
+    import importlib
+
+    from jaxtrack.inference import fitting
+    from jaxtrack.track import TRACKS
+
+    monkeypatch.setitem(TRACKS, "stiff", functools.partial(jt.Track, subgrade_modulus=5.7e8))
+    s = jt.CosineSettlement(0.012, 15.0, 72.5)
+    for name in ("crts1", "stiff"):
+        out = tmp_path / name
+        assert main(["static", "--amplitude-mm", "12", "--wavelength-m", "15", "--centre-m",
+                     "72.5", "--track", name, "--out", str(out)]) == 0
+        got = json.loads((out / "static.json").read_text())["max_subgrade_force_kN"]
+        r = jt.solve_static(TRACKS[name]().centred_on(72.5), s)
+        assert got == pytest.approx(1e-3 * float(np.max(r.subgrade_force)), rel=1e-9)
+    assert json.loads((tmp_path / "stiff" / "static.json").read_text()) != json.loads(
+        (tmp_path / "crts1" / "static.json").read_text())
+
+    class Called(Exception):
+        pass
+
+    def spy(*args, **kw):
+        raise Called(args, kw)
+
+    record = tmp_path / "measured.csv"
+    t = np.arange(1000) / 2000.0
+    with record.open("w") as f:
+        f.write("time_s,carbody_acc_m_s2,position_m\n")
+        for ti in t:
+            f.write(f"{ti:.6f},{0.01 * np.sin(60.0 * ti):.6e},{30.0 + 83.3 * ti:.6f}\n")
+    monkeypatch.setattr(fitting, "fit", spy)
+    monkeypatch.setattr(importlib.import_module("jaxtrack.sweep"), "sweep", spy)
+    monkeypatch.setattr(importlib.import_module("jaxtrack.inference.scan"), "scan", spy)
+    for argv, track_of in (
+            (["sweep"], lambda a, kw: kw["base_track"]),
+            (["fit", str(record), "--resolution", "coarse", "--track-slabs", "14"],
+             lambda a, kw: a[0].track),
+            (["scan", str(record), "--resolution", "coarse"], lambda a, kw: kw["track"])):
+        with pytest.raises(Called) as got:
+            main([*argv, "--track", "stiff", "--out", str(tmp_path / "out")])
+        track = track_of(*got.value.args)
+        assert isinstance(track, jt.Track) and track.subgrade_modulus == 5.7e8, argv
+
+
 def test_smooth_contact_option(tmp_path):
     assert main(["static", "--contact", "smooth", "--out", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "static.json").read_text())["max_gap_mm"] == pytest.approx(5.4, rel=0.02)

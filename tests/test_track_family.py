@@ -44,6 +44,15 @@ class Wrapped(AbstractTrack):
     def default_modes(self):
         return self.inner.default_modes()
 
+    period = property(lambda self: self.inner.period)
+    n_periods = property(lambda self: self.inner.n_periods)
+
+    def with_periods(self, n):
+        return Wrapped(self.inner.with_periods(n))
+
+    def with_joint_at(self, x):
+        return Wrapped(self.inner.with_joint_at(x))
+
 
 def test_an_incomplete_family_cannot_be_built():
     class NoModal(AbstractTrack):
@@ -112,3 +121,16 @@ def test_slabs_are_laid_from_a_given_joint(x):
     assert np.min(np.abs(geo.x_rail - x)) > 0.5 * (track.slab_period - track.slab_length)
     centre = track.centred_on(x)
     assert np.min(np.abs(centre.geometry.slab_centre - x)) < 1e-9
+
+
+def test_the_periodic_layout_goes_through_the_interface():
+    """The paper's layout for a train laid on a forwarding family: moved and lengthened by
+    whole periods through ``period``, ``n_periods``, ``with_periods`` and ``centred_on``,
+    the same track as on CRTS I itself."""
+    from jaxtrack.scenario import layout_for
+
+    train = jt.Train.of(2)
+    plain, x0, centre = layout_for(train, 12.0)
+    wrapped, x0_w, centre_w = layout_for(train, 12.0, base=Wrapped(jt.Track()))
+    assert isinstance(wrapped, Wrapped) and (x0_w, centre_w) == (x0, centre)
+    assert wrapped.inner == plain and plain.n_periods > jt.Track().n_periods

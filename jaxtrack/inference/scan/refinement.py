@@ -127,7 +127,7 @@ def fit_detection(model: ScanModel, record: Record, det: Detection, spectrum, pi
     if first < piece[0] or first + n > piece[1]:
         raise ValueError(f"its window (samples {first} to {first + n}) runs past the record's "
                          "end or a gap")
-    period = float(model.track.slab_period)
+    period = float(model.track.period)
     shift = period * round((centre - CENTRE) / period)
     exp = window_experiment(model, record, first, n, shift)
     window = exp.record
