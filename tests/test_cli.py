@@ -284,16 +284,16 @@ def test_cache_directory_follows_the_environment(monkeypatch, tmp_path):
 def test_a_low_map_limit_is_named_with_its_fix(tmp_path, capsys):
     """A host whose vm.max_map_count is below what a long scan needs gets a warning that
     names the limit and the command that raises it; a sufficient or unreadable one, none."""
-    from jaxtrack.cli import MIN_MAP_COUNT, _check_map_limit
+    from jaxtrack.cli import MIN_MAP_COUNT, check_map_limit
 
     low, high = tmp_path / "low", tmp_path / "high"
     low.write_text("8192\n")
     high.write_text(f"{4 * MIN_MAP_COUNT}\n")
-    _check_map_limit(str(low))
+    check_map_limit(str(low))
     err = capsys.readouterr().err
     assert "vm.max_map_count is 8192" in err and "sysctl -w vm.max_map_count=" in err
-    _check_map_limit(str(high))
-    _check_map_limit(str(tmp_path / "missing"))
+    check_map_limit(str(high))
+    check_map_limit(str(tmp_path / "missing"))
     assert capsys.readouterr().err == ""
 
 

@@ -10,7 +10,7 @@ import pytest
 from _scenarios import run
 
 import jaxtrack as jt
-from jaxtrack.cli import NOT_CONVERGED, _report_results
+from jaxtrack.cli import NOT_CONVERGED, report_results
 from jaxtrack.fixed_point import RESULTS, describe_result, fixed_point
 
 TRACK = jt.Track().centred_on(70.0)
@@ -122,8 +122,8 @@ def test_fixed_point_detects_a_two_cycle():
 
 
 def test_cli_reports_failed_solves(capsys):
-    assert _report_results([("static contact iteration", jnp.asarray(0))]) == 0
-    code = _report_results([("sweep", jnp.array([0, 1, 0]))])
+    assert report_results([("static contact iteration", jnp.asarray(0))]) == 0
+    code = report_results([("sweep", jnp.array([0, 1, 0]))])
     assert code == NOT_CONVERGED
     err = capsys.readouterr().err
     assert "sweep: " + describe_result(RESULTS.max_iterations) in err

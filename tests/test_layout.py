@@ -9,7 +9,6 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent / "jaxtrack"
 MAX_LINES = 600
 # modules still over MAX_LINES, and why: each entry must still be over (the list shrinks)
 TOO_LONG = {
-    "jaxtrack/cli.py": "one parser and handler per command; splits with the track families' --track",
     "jaxtrack/dynamics.py": "the run, its model and the time-step check; the model moves to the "
                             "track families",
 }

@@ -1,0 +1,55 @@
+"""The ``jaxtrack`` command line. Units at this edge: mm, kN, km/h, named in the output."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .model_commands import run_args, static_args, sweep_args
+from .options import NOT_CONVERGED, parse_grid, report_results
+from .record_commands import fit_args, scan_args, synth_args
+from .runtime import (
+    CACHE_ENV,
+    MIN_MAP_COUNT,
+    check_map_limit,
+    compilation_cache_dir,
+    enable_compilation_cache,
+    enable_x64,
+)
+
+# The library (and with it JAX, ~1 s) is imported inside the functions, for the one command
+# that runs: `jaxtrack --help` and an unknown command answer without it.
+
+__all__ = ["main", "CACHE_ENV", "MIN_MAP_COUNT", "NOT_CONVERGED", "compilation_cache_dir",
+           "check_map_limit", "parse_grid", "report_results"]
+
+_COMMANDS = {
+    "static": ("stage 1: the track settled under its own weight", static_args),
+    "run": ("the paper's example: static stage, then both dynamic cases", run_args),
+    "sweep": ("grid of runs over amplitude x wavelength (x speed)", sweep_args),
+    "synth": ("a synthetic car-body acceleration record (twin experiments)", synth_args),
+    "fit": ("fit a settlement profile to a measured acceleration record", fit_args),
+    "scan": ("find and size every settlement in a long record", scan_args),
+}
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="jaxtrack", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (summary, add_options) in _COMMANDS.items():
+        p = sub.add_parser(name, help=summary)
+        if argv and argv[0] == name:  # only the command that runs imports the library
+            add_options(p)
+    args = parser.parse_args(argv)
+    check_map_limit()
+    enable_x64()
+    enable_compilation_cache()
+    try:
+        return args.func(args)
+    except (ValueError, FloatingPointError) as err:
+        print(f"jaxtrack: error: {err}", file=sys.stderr)
+        return 2
+
+
+
