@@ -16,7 +16,7 @@ _MODULES = {
     "ExactContact": "contact",
     "SmoothContact": "contact",
     "DynamicResult": "dynamics",
-    "check_time_step": "dynamics",
+    "check_time_step": "stability",
     "simulate": "dynamics",
     "RESULTS": "fixed_point",
     "Experiment": "inference.experiment",
@@ -66,7 +66,7 @@ _SUBMODULES = ("metrics", "ride")  # jt.metrics, jt.ride
 if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
     from . import metrics, ride  # noqa: F401  (modules: jt.metrics, jt.ride)
     from .contact import ExactContact, SmoothContact
-    from .dynamics import DynamicResult, check_time_step, simulate
+    from .dynamics import DynamicResult, simulate
     from .fixed_point import RESULTS
     from .inference.experiment import Experiment, synthesize
     from .inference.fitting import FitResult, fit
@@ -84,6 +84,7 @@ if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
         SettlementSum,
         UniformSettlement,
     )
+    from .stability import check_time_step
     from .static import StaticResult, base_deflection_at, rail_deflection_at, solve_static
     from .sweep import SweepResult, settlement_limits, sweep
     from .track import TRACKS, AbstractTrack, Track, track_preset

@@ -39,9 +39,10 @@ from jaxtyping import Array, Float, Int
 
 from ._pytree import check_range, concrete_value, pytree_dataclass, readable_errors, static
 from ._types import KeyLike, Profile, RealArrayLike
-from .dynamics import DEFAULT_DT, Model, carbody_acc_at, check_time_step, travel, unpack_series
+from .dynamics import DEFAULT_DT, Model, carbody_acc_at, travel, unpack_series
 from .integrator import zhai_integrate
 from .irregularity import Irregularity, sample_irregularity
+from .stability import check_time_step
 
 if TYPE_CHECKING:
     from .contact import ContactLaw

@@ -25,11 +25,12 @@ from jaxtyping import Float, Int
 from ._pytree import check_range, readable_errors
 from ._types import RealArrayLike
 from .contact import ContactLaw, ExactContact
-from .dynamics import DEFAULT_DT, DEFAULT_SPEED, DEFAULT_X0, check_time_step, plan_run, simulate
+from .dynamics import DEFAULT_DT, DEFAULT_SPEED, DEFAULT_X0, plan_run, simulate
 from .metrics import unloading_rate, unsupported_length
 from .modal import ModeCounts
 from .scenario import Scenario, layout_for
 from .settlement import CosineSettlement, check_on_track
+from .stability import check_time_step
 from .static import solve_static
 from .track import AbstractTrack
 from .vehicle import AbstractVehicle, Vehicle

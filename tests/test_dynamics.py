@@ -121,7 +121,7 @@ def test_the_highest_mode_is_the_full_eigendecomposition_s():
     apart (as the paper's model's), 1e-6 apart, and equal (then any unit vector of that
     eigenspace: the residual is checked), on a spectrum that reaches the negative, and
     where the iteration must run to the full dimension (a 3 x 3 and a diagonal matrix)."""
-    from jaxtrack.dynamics import _highest_mode
+    from jaxtrack.stability import _highest_mode
 
     rng = np.random.default_rng(1)
     n = 200
@@ -146,9 +146,10 @@ def test_the_time_step_check_s_top_mode_is_the_dense_linearisation_s(monkeypatch
     that the full Jacobians and numpy's dense ``eigh`` give: the paper's model standing on
     the settled track, contact lost over the basin. Too few steps to converge, it falls
     back to the dense way, with the same answer."""
-    from jaxtrack import dynamics
-    from jaxtrack.dynamics import _top_mode, check_time_step, initial_state, linearised
+    from jaxtrack import stability
+    from jaxtrack.dynamics import initial_state
     from jaxtrack.integrator import zhai_stability_limit
+    from jaxtrack.stability import _top_mode, check_time_step, linearised
 
     scenario = jt.Scenario(TRACK, VEHICLE, SETTLED)
     scenario = scenario.replace(hertz=scenario.wheel_rail)
@@ -167,7 +168,7 @@ def test_the_time_step_check_s_top_mode_is_the_dense_linearisation_s(monkeypatch
     # and it is the Lanczos result, converged, not the dense fallback's
     w2, _, residual = (float(v) for v in _top_mode(scenario, X0, modes=modes, steps=80))
     assert residual <= 1e-8 * w2 and w2 == pytest.approx(lam[-1], rel=1e-10)
-    monkeypatch.setattr(dynamics, "LANCZOS_STEPS", 3)
+    monkeypatch.setattr(stability, "LANCZOS_STEPS", 3)
     w2, _, residual = (float(v) for v in _top_mode(scenario, X0, modes=modes, steps=3))
     assert residual > 1e-8 * w2
     again = check_time_step(scenario, modes=modes, dt=1e-4, X0=X0)

@@ -8,10 +8,7 @@ import pathlib
 ROOT = pathlib.Path(__file__).resolve().parent.parent / "jaxtrack"
 MAX_LINES = 600
 # modules still over MAX_LINES, and why: each entry must still be over (the list shrinks)
-TOO_LONG = {
-    "jaxtrack/dynamics.py": "the run, its model and the time-step check; the model moves to the "
-                            "track families",
-}
+TOO_LONG = {}
 # private names a module takes from another: none
 PRIVATE_IMPORTS = {}
 

@@ -188,8 +188,8 @@ class Experiment:
 
     def check_time_step(self, settlement: AbstractSettlement) -> None:
         """Refuse ``dt`` past the integrator's stability limit for this record's model with
-        ``settlement`` (``dynamics.check_time_step``); the fit's compiled pieces cannot."""
-        from ..dynamics import check_time_step
+        ``settlement`` (``stability.check_time_step``); the fit's compiled pieces cannot."""
+        from ..stability import check_time_step
 
         check_time_step(_scenario(self.as_pass(), settlement), modes=self.modes, dt=self.dt)
 

@@ -4,7 +4,7 @@ A car-body accelerometer record is ``a(t) = m(t; settlement) + e(t)``: the
 model's response to the settlement, plus the response to the track's random
 irregularity, plus sensor noise. The irregularity response is a stationary
 Gaussian process whose spectrum the model itself gives: the model linearised
-about the vehicle standing on the unsettled track (``dynamics.linearised``:
+about the vehicle standing on the unsettled track (``stability.linearised``:
 track modes, suspension, subgrade, Hertz springs at the static load) has a
 transfer function ``H_j(f)`` from a rail irregularity under wheel ``j`` to the
 car-body acceleration at the sensor; the wheels see the same profile delayed by
@@ -76,7 +76,8 @@ def carbody_transfer(scenario, freqs, *, modes=None, sensor_offset=0.0, sensor_c
 def transfer_function(scenario, *, modes=None, sensor_offset=0.0, sensor_car=0):
     """``carbody_transfer`` as a function of the frequencies (Hz), the eigen-decomposition
     done once: the model is linearised standing, so it serves every speed."""
-    from ..dynamics import initial_state, linearised
+    from ..dynamics import initial_state
+    from ..stability import linearised
 
     vehicle = scenario.vehicle
     vehicle.check_sensor(sensor_offset, sensor_car)

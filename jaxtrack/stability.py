@@ -1,0 +1,177 @@
+"""The time-step check: Zhai's explicit integrator is stable for the linearised model's
+highest frequency w_max when dt <= its limit (``integrator.zhai_stability_limit``).
+
+The highest mode comes from a Lanczos iteration on JVP products with the model
+linearised at the initial state, inside one program (no Jacobian formed), with the
+dense eigendecomposition as its fallback; ``linearised`` gives the model's matrices
+themselves (the noise model uses them).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import TYPE_CHECKING
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .dynamics import DEFAULT_DT, Model, initial_state
+from .integrator import zhai_stability_limit
+
+if TYPE_CHECKING:
+    from .modal import ModeCounts
+    from .scenario import Scenario
+
+__all__ = ["check_time_step", "linearised", "LANCZOS_STEPS", "LANCZOS_TOL"]
+
+
+def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
+                    X0: Float[Array, " n_state"] | None = None) -> tuple[float, float, float]:
+    """Refuse a ``dt`` past the integrator's stability limit for the linearised model.
+
+    The highest frequency w_max of the model linearised at the initial state
+    (track modes, suspension, subgrade in its contact state, Hertz springs at
+    the static wheel load) and that mode's damping ratio zeta give the limit
+    w_max dt <= zhai_stability_limit(zeta) (2.0 undamped).
+
+    Args:
+        scenario: the ``Scenario`` to be run.
+        modes: its modal resolution.
+        dt: s, the time step to check.
+        X0: its initial state (default: the static equilibrium, computed).
+
+    Returns:
+        ``(w_max, zeta, dt_max)``: the highest frequency (rad/s), its damping ratio and
+        the largest stable time step (s).
+
+    Raises:
+        ValueError: naming ``dt``, the limit and the mode that sets it.
+    """
+    scenario = scenario.replace(hertz=scenario.wheel_rail)
+    if X0 is None:
+        X0, _ = initial_state(scenario, modes=modes, condensed=True)
+    w2, c_top, residual = (float(v) for v in _top_mode(
+        scenario, X0, modes=modes, steps=min(LANCZOS_STEPS, int(np.size(X0)))))
+    if not residual <= LANCZOS_TOL * abs(w2):  # not converged (or NaN): the dense way
+        K, C, m, _ = linearised(scenario, X0, modes=modes)
+        K, C, m = np.asarray(K), np.asarray(C), np.asarray(m)
+        s = 1.0 / np.sqrt(m)
+        Ks = s[:, None] * K * s[None, :]
+        w2, top = _highest_mode(0.5 * (Ks + Ks.T))
+        c_top = float(top @ (s[:, None] * C * s[None, :]) @ top)
+    w_max = math.sqrt(max(w2, 0.0))
+    zeta = max(c_top / (2.0 * w_max), 0.0)
+    limit = zhai_stability_limit(zeta)
+    if w_max * dt > limit:
+        raise ValueError(
+            f"dt = {dt:g} s is past the stability limit of Zhai's scheme for this model: "
+            f"the highest frequency is {w_max / (2 * math.pi):.4g} Hz (damping ratio {zeta:.3g}), "
+            f"so dt must lie in (0, {limit / w_max:.4g}] s"
+        )
+    return w_max, zeta, limit / w_max
+
+
+# The time-step check's Lanczos iteration on the linearised model, inside one program: the
+# paper's model (610 states) converges to round-off in 40-60 steps; a track whose top
+# Ritz pair still has a residual above LANCZOS_TOL of its eigenvalue after LANCZOS_STEPS
+# is checked the dense way (the full Jacobian, then ``_highest_mode``).
+LANCZOS_STEPS = 80
+LANCZOS_TOL = 1e-8
+
+
+@functools.partial(jax.jit, static_argnames=("modes", "steps"))
+def _top_mode(scenario, X0, *, modes, steps):
+    """``(w2, c, residual)``: the highest mode of the model linearised at ``X0`` (the
+    symmetric part of M^-1/2 K M^-1/2, as ``check_time_step`` takes it), its damping
+    u' M^-1/2 C M^-1/2 u, and the top Ritz pair's residual after ``steps`` Lanczos steps
+    with full reorthogonalisation, from a fixed random start.
+
+    Every product with the stiffness is a JVP and its transpose at ``X0``, so no
+    Jacobian is formed: some 10 ms for the paper's model against 25 ms for the Jacobians
+    and 15 ms for ``_highest_mode`` on them, which a plain ``simulate`` paid every call."""
+    model = Model(scenario, modes, DEFAULT_DT)
+    V0 = jnp.zeros_like(X0)
+    m = model.mass_vector()
+    root, inv_root = jnp.sqrt(m), 1.0 / jnp.sqrt(m)
+    _, stiff = jax.linearize(lambda X: model.accel(X, V0, 0)[0], X0)  # -M^-1 K
+    stiff_t = jax.linear_transpose(stiff, X0)
+
+    def product(v):  # the symmetric part of M^-1/2 K M^-1/2, times v
+        return -0.5 * (root * stiff(inv_root * v) + inv_root * stiff_t(root * v)[0])
+
+    n = X0.size
+    v0 = jax.random.normal(jax.random.PRNGKey(0), (n,), X0.dtype)
+
+    def step(j, carry):
+        V, alpha, beta, v = carry
+        V = V.at[j].set(v)
+        w = product(v)
+        alpha = alpha.at[j].set(v @ w)
+        for _ in range(2):  # a second pass restores what round-off lost ("twice is enough")
+            w = w - V.T @ (V @ w)
+        b = jnp.linalg.norm(w)
+        # an invariant subspace found (b = 0): the remaining steps add zero rows to T
+        v = jnp.where(b > 0.0, w / jnp.where(b > 0.0, b, 1.0), 0.0)
+        return V, alpha, beta.at[j].set(b), v
+
+    init = (jnp.zeros((steps, n), X0.dtype), jnp.zeros(steps, X0.dtype),
+            jnp.zeros(steps, X0.dtype), v0 / jnp.linalg.norm(v0))
+    V, alpha, beta, _ = jax.lax.fori_loop(0, steps, step, init)
+    T = jnp.diag(alpha) + jnp.diag(beta[:-1], 1) + jnp.diag(beta[:-1], -1)
+    theta, S = jnp.linalg.eigh(T)
+    u = V.T @ S[:, -1]
+    u = u / jnp.linalg.norm(u)
+    _, damp_u = jax.jvp(lambda Vel: model.accel(X0, Vel, 0)[0], (V0,), (inv_root * u,))
+    return theta[-1], -(root * u) @ damp_u, jnp.abs(beta[-1] * S[-1, -1])
+
+
+def _highest_mode(A, tol=1e-13, check_every=10):
+    """The largest eigenvalue of the symmetric ``A`` (n, n) and its unit eigenvector.
+
+    Lanczos with full reorthogonalisation from a fixed random start, until the top Ritz
+    pair's residual is below ``tol`` of its value: the paper's model (n = 610, its top
+    two eigenvalues 2.5 % apart) converges to round-off in 40-60 products with ``A``,
+    some 15 ms against 0.1-0.3 s for a full ``eigh``, which a plain ``simulate`` paid on
+    every call. At most n steps, where the Krylov space is the whole space.
+    """
+    n = A.shape[0]
+    V = np.zeros((n, n))
+    alpha, beta = np.zeros(n), np.zeros(n)
+    v = np.random.default_rng(0).standard_normal(n)
+    v /= np.linalg.norm(v)
+    for j in range(n):
+        V[j] = v
+        w = A @ v
+        alpha[j] = v @ w
+        for _ in range(2):  # a second pass restores what round-off lost ("twice is enough")
+            w -= V[:j + 1].T @ (V[:j + 1] @ w)
+        beta[j] = np.linalg.norm(w)
+        last = j == n - 1 or beta[j] <= tol * abs(alpha[j])
+        if last or (j + 1) % check_every == 0:
+            k = j + 1
+            T = np.diag(alpha[:k]) + np.diag(beta[:k - 1], 1) + np.diag(beta[:k - 1], -1)
+            theta, S = np.linalg.eigh(T)
+            if last or abs(beta[j] * S[-1, -1]) <= tol * abs(theta[-1]):
+                u = V[:k].T @ S[:, -1]
+                return float(theta[-1]), u / np.linalg.norm(u)
+        v = w / beta[j]
+    raise AssertionError("unreachable: the last step returns")
+
+
+@functools.partial(jax.jit, static_argnames=("modes",))
+def linearised(scenario, X0, *, modes):
+    """``K, C, m, B`` of the model linearised at ``X0`` (vehicle standing at x0):
+    m x'' + C x' + K x = B r, r (n_wheels,) m an extra rail irregularity under each wheel."""
+    model = Model(scenario, modes, DEFAULT_DT)
+    V0 = jnp.zeros_like(X0)
+    m = model.mass_vector()
+    KX = jax.jacfwd(lambda X: model.accel(X, V0, 0)[0])(X0)
+    CV = jax.jacfwd(lambda V: model.accel(X0, V, 0)[0])(V0)
+    r0 = jnp.zeros(scenario.vehicle.n_wheels)
+    BR = jax.jacfwd(lambda r: model.accel(X0, V0, 0, r)[0])(r0)
+    return -m[:, None] * KX, -m[:, None] * CV, m, m[:, None] * BR
+
+
