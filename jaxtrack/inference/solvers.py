@@ -7,6 +7,19 @@ number of LM steps as one traced ``lax.scan`` (what ``gls_solver`` compiles and
 ``vmap`` can batch); ``lbfgs_minimise``: Adam then L-BFGS (optax), for many
 parameters. Profiles that are not registered pytrees enter the compiled pieces
 through ``profile_arg``.
+
+Why the shipped fit's Levenberg-Marquardt is a host loop and not one traced program
+(measured on this project's 2-core CPU machine, a 1 km record with three settlements
+at the paper's resolution): ``lm_minimise``'s exact logic as one ``lax.while_loop``
+with ``lax.cond`` branches gave the same fits (to 1e-8 relative) but took 159 s for the
+three against 125 s, the difference compilation (its program holds the Jacobian twice
+and the backtracking batch, in two variants: white and whitened). Batched by ``vmap``,
+the branches become selects, so every member pays for the backtracking and the second
+Jacobian at every step, some three times a step's work, while a batch on these cores
+runs only ~1.5 times faster per member than one at a time (``sweep``: 0.31 s a case
+in a batch of 256 against 0.48 s alone): a batch of detections' fits would cost about
+twice their sequential fits. On an accelerator the balance turns, and ``levenberg_marquardt``
+(fixed steps, no branches) is the batched path there is.
 """
 
 from __future__ import annotations
