@@ -16,10 +16,10 @@ import numpy as np
 
 from ..noise import ml_levels
 from .model import LEAD, TEMPLATE_AMPLITUDE
+from .refinement import FIT_ERROR, DetectionFit
 
 if TYPE_CHECKING:
     from .model import Line, ScanModel
-    from .refinement import DetectionFit
 
 __all__ = ["Detection", "detect", "noise_levels", "TEMPLATE_ERROR", "MAX_DETECTIONS_PER_KM"]
 
@@ -124,8 +124,6 @@ def detect(model: ScanModel, line: Line, levels, threshold: float, *,
     the detection on the record with the detections before it taken out; returns
     ``(DetectionFit, response over the window at index)`` or None) the fitted
     settlement's over the whole window."""
-    from .refinement import FIT_ERROR
-
     n, x, y, M = model.n, line.x, line.y, model.M
     pieces, wavelengths, reach = line.pieces, model.wavelengths, model.reach
     H, E = model.filters(*levels)
