@@ -19,8 +19,9 @@ if os.environ.get("JAXTRACK_TEST_XLA_OPT", "0") != "default" and \
                                " --xla_backend_optimization_level=0").strip()
 # One thread of XLA's own per process, as one of BLAS's: the workers fill the cores, and a
 # run's threads beside the other worker's (or a notebook kernel's) only take turns.
-if "xla_cpu_multi_thread_eigen" not in os.environ["XLA_FLAGS"]:
-    os.environ["XLA_FLAGS"] += " --xla_cpu_multi_thread_eigen=false"
+if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                               " --xla_cpu_multi_thread_eigen=false").strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
