@@ -187,6 +187,8 @@ def _solve(track, settlement, contact, load_x, load_p, ok, max_iter, tol):
         max_iter=max_iter)
 
 
+# one program per result layout and shape of x, not a dozen eager operations
+@jax.jit
 def rail_deflection_at(result: StaticResult,
                        x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
     """Rail deflection (m) at any positions ``x`` (m) from the fastener forces (Eq. 1).
@@ -201,6 +203,8 @@ def rail_deflection_at(result: StaticResult,
     return result.track.rail_deflection_at(result, x)
 
 
+# one program per result layout and shape of x, not a dozen eager operations
+@jax.jit
 def base_deflection_at(result: StaticResult,
                        x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
     """Base deflection (m) at any positions ``x`` (m) from the mortar and subgrade forces (Eq. 5).

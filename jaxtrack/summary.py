@@ -99,9 +99,9 @@ def static_summary(result: StaticResult) -> dict:
     f3 = np.asarray(result.subgrade_force)
     out = {
         "rail_centre_deflection_mm": float(rail_deflection_at(result, centre)) * 1e3,
-        "slab_centre_deflection_mm": float(result.z_slab[i_slab]) * 1e3,
-        "base_centre_deflection_mm": float(result.z_base[i_base]) * 1e3,
-        "max_gap_mm": float(np.max(result.gap)) * 1e3,
+        "slab_centre_deflection_mm": float(np.asarray(result.z_slab)[i_slab]) * 1e3,
+        "base_centre_deflection_mm": float(np.asarray(result.z_base)[i_base]) * 1e3,
+        "max_gap_mm": float(np.max(np.asarray(result.gap))) * 1e3,
         "centre_unsupported_length_m": centre_unsupported_length(result, centre),
         "far_fastener_force_kN": float(np.mean(f1[far_field_mask(track, np.asarray(result.x_rail), section)])) * 1e-3,
         "far_subgrade_force_kN": float(np.mean(f3[far_field_mask(track, x_base, section)])) * 1e-3,
