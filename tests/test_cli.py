@@ -261,12 +261,29 @@ def test_compilation_cache_is_filled_reused_and_can_be_turned_off(tmp_path):
         return (out / "static.json").read_bytes()
 
     first = static(tmp_path / "a", cache)
+    for name in ("fig10_static_deflections.png", "fig11_static_forces.png"):  # by the worker
+        assert (tmp_path / "a" / name).stat().st_size > 20_000, name
     entries = sorted(p.name for p in cache.iterdir())
     assert entries, "the first call stored nothing"
     assert static(tmp_path / "b", cache) == first
     assert sorted(p.name for p in cache.iterdir()) == entries  # all found: nothing new stored
     static(tmp_path / "c", "off")
     assert not (tmp_path / "off").exists()
+
+
+def test_a_figure_that_fails_in_the_worker_fails_the_command(tmp_path):
+    """A whole process draws its figures in a worker process: what a figure raises there is
+    raised by ``close`` (and so by the command), and the worker is gone afterwards."""
+    import multiprocessing
+
+    from jaxtrack.cli.figures import Figures
+
+    figures = Figures(background=True)
+    figures.draw("no_such_figure", tmp_path / "x.png")
+    with pytest.raises(AttributeError, match="no_such_figure"):
+        figures.close()
+    assert not multiprocessing.active_children()
+    figures.close()  # closing again is harmless
 
 
 def test_cache_directory_follows_the_environment(monkeypatch, tmp_path):

@@ -20,7 +20,7 @@ from .runtime import (
 # The library (and with it JAX, ~1 s) is imported inside the functions, for the one command
 # that runs: `jaxtrack --help` and an unknown command answer without it.
 
-__all__ = ["main", "CACHE_ENV", "MIN_MAP_COUNT", "NOT_CONVERGED", "compilation_cache_dir",
+__all__ = ["main", "console", "CACHE_ENV", "MIN_MAP_COUNT", "NOT_CONVERGED", "compilation_cache_dir",
            "check_map_limit", "parse_grid", "report_results"]
 
 _COMMANDS = {
@@ -33,7 +33,9 @@ _COMMANDS = {
 }
 
 
-def main(argv=None) -> int:
+def main(argv=None, *, background_figures: bool = False) -> int:
+    """Run one command; its exit status. ``background_figures``: draw the figures in a
+    worker process beside the command's own work (``console`` does, for a whole process)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="jaxtrack", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -45,11 +47,26 @@ def main(argv=None) -> int:
     check_map_limit()
     enable_x64()
     enable_compilation_cache()
+    from .figures import Figures
+
     try:
-        return args.func(args)
+        with Figures(background_figures) as args.figures:
+            return args.func(args)
     except (ValueError, FloatingPointError) as err:
         print(f"jaxtrack: error: {err}", file=sys.stderr)
         return 2
+
+
+def console() -> int:
+    """The ``jaxtrack`` program: ``main`` with its figures in a worker process, then an exit
+    without the interpreter's teardown (0.2-0.7 s of releasing JAX's and XLA's objects
+    one by one, measured on the paper run; every file is written and closed by then)."""
+    import os
+
+    code = main(background_figures=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 

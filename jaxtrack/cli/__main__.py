@@ -1,7 +1,7 @@
 """``python -m jaxtrack.cli``."""
 
-import sys
+from . import console
 
-from . import main
-
-sys.exit(main())
+# guarded: the figures' worker process (spawned) imports this module as __mp_main__
+if __name__ == "__main__":
+    console()

@@ -25,7 +25,6 @@ from .options import (
 def _cmd_static(args) -> int:
     import numpy as np
 
-    from ..plotting import plot_static_deflections, plot_static_forces
     from ..summary import static_summary
 
     out = pathlib.Path(args.out)
@@ -43,8 +42,8 @@ def _cmd_static(args) -> int:
         mortar_force_kN=1e-3 * np.asarray(result.mortar_force),
         subgrade_force_kN=1e-3 * np.asarray(result.subgrade_force),
     )
-    plot_static_deflections(result, out / "fig10_static_deflections.png")
-    plot_static_forces(result, out / "fig11_static_forces.png")
+    args.figures.draw("plot_static_deflections", result, out / "fig10_static_deflections.png")
+    args.figures.draw("plot_static_forces", result, out / "fig11_static_forces.png")
     print(f"static settlement {args.amplitude_mm:g} mm / {args.wavelength_m:g} m at "
           f"x = {args.centre_m:g} m, contact {args.contact}")
     for key, value in summary.items():
@@ -60,13 +59,6 @@ def _cmd_run(args) -> int:
     import numpy as np
 
     from .. import Scenario, sample_irregularity, simulate
-    from ..plotting import (
-        plot_force_maps,
-        plot_rail_snapshots,
-        plot_static_deflections,
-        plot_static_forces,
-        plot_vehicle_response,
-    )
     from ..scenario import layout_for
     from ..summary import (
         DYNAMIC_KEYS,
@@ -82,6 +74,9 @@ def _cmd_run(args) -> int:
     track, settlement, law, static = static_case(args, vehicle)
     _, x0, _ = layout_for(vehicle, args.wavelength_m, args.centre_m, base=track_base(args))
     summary = {"static": static_summary(static), "dynamic": {}}
+    # drawn while the dynamic runs compute, when the command runs as a process
+    args.figures.draw("plot_static_deflections", static, out / "fig10_static_deflections.png")
+    args.figures.draw("plot_static_forces", static, out / "fig11_static_forces.png")
     irregularity = None
     if args.irregularity == "chinese-hsr":
         irregularity = sample_irregularity(jax.random.PRNGKey(args.seed), track.x_start, track.x_end)
@@ -92,9 +87,15 @@ def _cmd_run(args) -> int:
     scenario = Scenario(track, vehicle, settlement, speed=speed, contact=law,
                         irregularity=irregularity, x0=x0)
     # one pytree structure for both: the second run reuses the first one's trace and program
+    lo, hi = (float(v) for v in settlement.section)
+    window = (lo - 15.0, hi + 15.0)
     for case, run in zip(("contact_failure", "perfect_contact"), scenario.with_perfect_contact()):
         r = simulate(run)
         results[case] = r
+        if case == "contact_failure":  # drawn while the second case runs
+            args.figures.draw("plot_rail_snapshots", r, (0.30, 0.39, 0.45, 0.57, 0.75), window,
+                              out / "fig13_rail_displacement.png")
+            args.figures.draw("plot_force_maps", r, window, out / "fig14_force_maps.png")
         summary["dynamic"][case] = dynamic_summary(r, ride=irregularity is not None)
         if args.cars > 1:
             summary["dynamic"][case]["cars"] = car_summaries(r)
@@ -112,15 +113,8 @@ def _cmd_run(args) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     # what the paper reads off its Figs. 12(a) and 13, for the docs' comparison (docs/validation.md)
     (out / "leading_wheel.json").write_text(json.dumps(leading, indent=2) + "\n")
-    lo, hi = (float(v) for v in settlement.section)
-    window = (lo - 15.0, hi + 15.0)
-    plot_static_deflections(static, out / "fig10_static_deflections.png")
-    plot_static_forces(static, out / "fig11_static_forces.png")
-    plot_vehicle_response(results["contact_failure"], results["perfect_contact"],
-                          out / "fig12_vehicle_response.png")
-    plot_rail_snapshots(results["contact_failure"], (0.30, 0.39, 0.45, 0.57, 0.75), window,
-                        out / "fig13_rail_displacement.png")
-    plot_force_maps(results["contact_failure"], window, out / "fig14_force_maps.png")
+    args.figures.draw("plot_vehicle_response", results["contact_failure"],
+                      results["perfect_contact"], out / "fig12_vehicle_response.png")
 
     cars = f" x {args.cars} cars (x0 = {x0:g} m, {track.length:g} m track)" if args.cars > 1 else ""
     print(f"settlement {args.amplitude_mm:g} mm / {args.wavelength_m:g} m at x = "
@@ -147,7 +141,6 @@ def _cmd_run(args) -> int:
 def _cmd_sweep(args) -> int:
     import csv
 
-    from ..plotting import plot_limit_curves, plot_sweep_metric
     from ..sweep import ACC_LIMIT_METRIC, DEFAULT_LIMITS, SWEEP_METRICS, settlement_limits, sweep
 
     amplitudes = 1e-3 * parse_grid(args.amplitude_mm, "--amplitude-mm")
@@ -187,8 +180,8 @@ def _cmd_sweep(args) -> int:
              duration_s=result.duration, **{f"{k}_SI": v for k, v in result.metrics.items()})
     for name in SWEEP_METRICS:
         if name != "result":
-            plot_sweep_metric(result, name, out / f"sweep_{name}.png")
-    plot_limit_curves(result, amp, status, limits, out / "sweep_limits.png")
+            args.figures.draw("plot_sweep_metric", result, name, out / f"sweep_{name}.png")
+    args.figures.draw("plot_limit_curves", result, amp, status, limits, out / "sweep_limits.png")
     print(f"{amplitudes.size * wavelengths.size * speeds.size} cases in {result.seconds:.1f} s; "
           f"limits: " + ", ".join(f"{k} <= {v:g}" for k, v in limits.items()))
     print(f"  {'speed km/h':>10s} {'wavelength m':>13s} {'limit amplitude mm':>20s}")
