@@ -10,7 +10,11 @@ themselves (the noise model uses them).
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import math
+import os
+import pathlib
 from typing import TYPE_CHECKING
 
 import jax
@@ -25,7 +29,47 @@ if TYPE_CHECKING:
     from .modal import ModeCounts
     from .scenario import Scenario
 
-__all__ = ["check_time_step", "linearised", "LANCZOS_STEPS", "LANCZOS_TOL"]
+__all__ = ["check_time_step", "linearised", "remember_checks", "LANCZOS_STEPS", "LANCZOS_TOL"]
+
+# Where checks are remembered (None: nowhere), a process setting as JAX's own compilation
+# cache directory is: the command line sets it beside that cache, the library never does.
+_REMEMBERED = {"directory": None}
+
+
+def remember_checks(directory: str | os.PathLike | None) -> None:
+    """Keep each time-step check's result in ``directory`` (None: off, the default).
+
+    A check linearises the model and iterates on its highest mode: 0.6-0.9 s of tracing and
+    loading its program in a fresh process, a tenth of a command-line run, for a result
+    that only depends on the model. What is kept is that result (the highest frequency and
+    its damping ratio), in a file named by a digest of everything it depends on: the
+    scenario's structure and values, the initial state, the modal resolution, jaxtrack's
+    source and JAX's version; ``dt`` is checked against it on every call.
+    """
+    _REMEMBERED["directory"] = None if directory is None else pathlib.Path(directory)
+
+
+@functools.cache
+def _source_digest() -> str:
+    package = pathlib.Path(__file__).parent
+    h = hashlib.sha256(f"jax {jax.__version__}".encode())
+    for path in sorted(package.rglob("*.py")):
+        h.update(path.relative_to(package).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _check_file(scenario, X0, modes):
+    where = _REMEMBERED["directory"]
+    if where is None:
+        return None
+    leaves, treedef = jax.tree_util.tree_flatten((scenario, X0))
+    h = hashlib.sha256(f"{_source_digest()} {treedef} {modes!r}".encode())
+    for leaf in leaves:
+        a = np.asarray(leaf)
+        h.update(f"{a.dtype} {a.shape}".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return where / f"time-step-{h.hexdigest()[:32]}.json"
 
 
 def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
@@ -43,6 +87,9 @@ def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
         dt: s, the time step to check.
         X0: its initial state (default: the static equilibrium, computed).
 
+    After ``remember_checks(directory)`` the result for a model checked before is read
+    from there.
+
     Returns:
         ``(w_max, zeta, dt_max)``: the highest frequency (rad/s), its damping ratio and
         the largest stable time step (s).
@@ -53,6 +100,32 @@ def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     if X0 is None:
         X0, _ = initial_state(scenario, modes=modes, condensed=True)
+    path = _check_file(scenario, X0, modes)
+    try:
+        found = json.loads(path.read_text()) if path is not None else None
+        w_max, zeta = float(found["w_max_rad_s"]), float(found["zeta"])
+    except (OSError, ValueError, KeyError, TypeError):
+        found = None
+    if found is None:
+        w_max, zeta = _highest_frequency(scenario, X0, modes)
+        if path is not None:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(json.dumps({"w_max_rad_s": w_max, "zeta": zeta}))
+            except OSError:  # a read-only cache: the check just runs again next time
+                pass
+    limit = zhai_stability_limit(zeta)
+    if w_max * dt > limit:
+        raise ValueError(
+            f"dt = {dt:g} s is past the stability limit of Zhai's scheme for this model: "
+            f"the highest frequency is {w_max / (2 * math.pi):.4g} Hz (damping ratio {zeta:.3g}), "
+            f"so dt must lie in (0, {limit / w_max:.4g}] s"
+        )
+    return w_max, zeta, limit / w_max
+
+
+def _highest_frequency(scenario, X0, modes):
+    """(w_max, zeta) of the model linearised at ``X0``: Lanczos, else the dense way."""
     w2, c_top, residual = (float(v) for v in _top_mode(
         scenario, X0, modes=modes, steps=min(LANCZOS_STEPS, int(np.size(X0)))))
     if not residual <= LANCZOS_TOL * abs(w2):  # not converged (or NaN): the dense way
@@ -63,15 +136,7 @@ def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
         w2, top = _highest_mode(0.5 * (Ks + Ks.T))
         c_top = float(top @ (s[:, None] * C * s[None, :]) @ top)
     w_max = math.sqrt(max(w2, 0.0))
-    zeta = max(c_top / (2.0 * w_max), 0.0)
-    limit = zhai_stability_limit(zeta)
-    if w_max * dt > limit:
-        raise ValueError(
-            f"dt = {dt:g} s is past the stability limit of Zhai's scheme for this model: "
-            f"the highest frequency is {w_max / (2 * math.pi):.4g} Hz (damping ratio {zeta:.3g}), "
-            f"so dt must lie in (0, {limit / w_max:.4g}] s"
-        )
-    return w_max, zeta, limit / w_max
+    return w_max, max(c_top / (2.0 * w_max), 0.0)
 
 
 # The time-step check's Lanczos iteration on the linearised model, inside one program: the

@@ -175,6 +175,30 @@ def test_the_time_step_check_s_top_mode_is_the_dense_linearisation_s(monkeypatch
     np.testing.assert_allclose(again, (w_max, zeta, dt_max), rtol=1e-8)
 
 
+def test_a_remembered_time_step_check_is_the_check(tmp_path, monkeypatch):
+    """With ``remember_checks`` (as the CLI sets it), a second check of the same model reads
+    the first one's result instead of computing the highest mode again, and still refuses a
+    dt past that mode's limit; another model (a deeper settlement) is computed afresh."""
+    from jaxtrack import stability
+
+    monkeypatch.setattr(stability, "_REMEMBERED", {"directory": None})  # restored after
+    stability.remember_checks(tmp_path)
+    scenario, modes = jt.Scenario(TRACK, VEHICLE, SETTLED), TRACK.default_modes()
+    first = stability.check_time_step(scenario, modes=modes, dt=1e-4)
+    assert len(list(tmp_path.glob("time-step-*.json"))) == 1
+
+    def computed(*args, **kw):
+        raise AssertionError("the highest mode was computed again")
+
+    monkeypatch.setattr(stability, "_highest_frequency", computed)
+    assert stability.check_time_step(scenario, modes=modes, dt=1e-4) == first
+    with pytest.raises(ValueError, match="past the stability limit"):
+        stability.check_time_step(scenario, modes=modes, dt=1.01 * first[2])
+    deeper = jt.Scenario(TRACK, VEHICLE, jt.CosineSettlement(0.015, 10.0, 70.0))
+    with pytest.raises(AssertionError, match="computed again"):
+        stability.check_time_step(deeper, modes=modes, dt=1e-4)
+
+
 def test_bad_dynamic_input():
     with pytest.raises(ValueError, match=r"duration: the leading wheelset would leave the track"):
         run(TRACK, VEHICLE, SETTLED, duration=2.0)

@@ -52,6 +52,10 @@ def enable_compilation_cache():
     # a threshold would also make what is stored depend on the machine's load
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # and the time-step checks' results, in files JAX's cache leaves alone (not "*-cache")
+    from ..stability import remember_checks
+
+    remember_checks(where)
 
 
 # Memory mappings a command may need: XLA's CPU compiler keeps each compiled program's
