@@ -63,7 +63,9 @@ def help_seconds(package=None):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--command", default="run", help="CLI command and its arguments, as one string")
-    ap.add_argument("--repeat", type=int, default=2, help="warm and off calls each (default 2)")
+    ap.add_argument("--repeat", type=int, default=2, help="warm calls (default 2)")
+    ap.add_argument("--off", type=int, default=None,
+                    help="calls with the cache off (default: as --repeat)")
     ap.add_argument("--baseline", default=None, help="also time the package at this commit")
     args = ap.parse_args()
     argv = args.command.split()
@@ -76,7 +78,8 @@ def main():
                             "--out", record], check=True, stdout=subprocess.DEVNULL,
                            env={**os.environ, "JAXTRACK_CACHE_DIR": "off"})
             argv.append(record)
-        off = [call(argv, "off", os.path.join(work, f"off{k}")) for k in range(args.repeat)]
+        n_off = args.repeat if args.off is None else args.off
+        off = [call(argv, "off", os.path.join(work, f"off{k}")) for k in range(n_off)]
         cold = call(argv, cache, os.path.join(work, "cold"))
         size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(cache) for f in fs)
         n = sum(len(fs) for _, _, fs in os.walk(cache))
@@ -103,13 +106,16 @@ def main():
     print(f"jaxtrack {args.command} as a whole process (best of {args.repeat}):")
     print(f"  cache off  {best_off:6.1f} s   (all calls: {', '.join(f'{v:.1f}' for v in off)})")
     print(f"  cold cache {cold:6.1f} s   (compiles and stores {n} programs, {size / 2**20:.1f} MiB)")
-    print(f"  warm cache {best_warm:6.1f} s   (all calls: {', '.join(f'{v:.1f}' for v in warm)})")
+    print(f"  warm cache {best_warm:6.2f} s   median {statistics.median(warm):.2f} s   (all calls: "
+          f"{', '.join(f'{v:.2f}' for v in warm)})")
     print(f"  warm / off = {best_warm / best_off:.2f}; peak RSS of a call "
           f"{resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024:.0f} MiB")
     if args.baseline is not None:
-        print(f"baseline {args.baseline}: cold {base_cold:.1f} s, warm {min(base_warm):.1f} s "
-              f"(all: {', '.join(f'{v:.1f}' for v in base_warm)}); this tree / baseline: "
-              f"cold {cold / base_cold:.2f}, warm {best_warm / min(base_warm):.2f}")
+        print(f"baseline {args.baseline}: cold {base_cold:.1f} s, warm {min(base_warm):.2f} s, "
+              f"median {statistics.median(base_warm):.2f} s (all: "
+              f"{', '.join(f'{v:.2f}' for v in base_warm)}); this tree / baseline: cold "
+              f"{cold / base_cold:.2f}, warm {best_warm / min(base_warm):.2f} (best), "
+              f"{statistics.median(warm) / statistics.median(base_warm):.2f} (median)")
     line = (f"jaxtrack --help as a whole process: best {min(helps):.2f} s, median "
             f"{statistics.median(helps):.2f} s of 5")
     if base_helps:
