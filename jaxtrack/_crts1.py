@@ -114,10 +114,11 @@ def static_fields(track, contact, ops, z_b, z0, line, load_x, load_p) -> dict:
     f3 = track.subgrade_stiffness * contact.compression(g)
     x_r, x_s, x_b = (jnp.asarray(a) for a in (geo.x_rail, geo.x_slab, geo.x_base))
     return dict(
-        x_rail=x_r, z_rail=z_r + line(x_r), x_slab=x_s, z_slab=z_s + line(x_s),
+        x_rail=x_r, z_rail=z_r + line(x_r),
+        layers={"x_slab": x_s, "z_slab": z_s + line(x_s), "mortar_force": f2},
         x_base=x_b, z_base=z_b + line(x_b), settlement=z0 + line(x_b),
         gap=jnp.maximum(-g, 0.0), contact=contact.engagement(g),
-        fastener_force=f1, mortar_force=f2, subgrade_force=f3,
+        fastener_force=f1, subgrade_force=f3,
         end_reactions=_end_reactions(track, f1, f2, f3, load_x, load_p),
     )
 
@@ -158,7 +159,7 @@ def base_deflection_at(track, result, x):
     L, EI = track.length, track.base_EI
     s = jnp.asarray(x) - geo.x_start
     xb = jnp.asarray(geo.x_base) - geo.x_start
-    down = jnp.zeros(geo.x_base.size).at[geo.slab_base_node].add(result.mortar_force.ravel())
+    down = jnp.zeros(geo.x_base.size).at[geo.slab_base_node].add(result.layers["mortar_force"].ravel())
     down -= result.subgrade_force
     w = simply_supported_point(s[..., None], xb, L, EI) @ down
     w += track.base_mass * track.g * simply_supported_uniform(s, L, EI)

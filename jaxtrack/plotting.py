@@ -35,20 +35,27 @@ def _window(result: StaticResult, margin=15.0):
 
 
 def plot_static_deflections(result: StaticResult, path):
-    """Fig. 10: rail, slab and base deflection and the settled subgrade; voids shaded."""
+    """Fig. 10: the deflection of every layer (rail, slab and base for CRTS I) and the settled
+    subgrade; voids shaded."""
     lo, hi = _window(result)
     x = np.linspace(lo, hi, 1201)
     xb = np.asarray(result.x_base)
     sel = (xb >= lo) & (xb <= hi)
+    names = result.track.layer_names
     fig, (ax, axz) = plt.subplots(2, 1, figsize=(8, 6.5), height_ratios=[2, 1])
     for a, zoom in ((ax, False), (axz, True)):
-        a.plot(x, 1e3 * np.asarray(rail_deflection_at(result, x)), label="rail")
-        label = "slab"
-        for xs, zs in zip(np.asarray(result.x_slab), np.asarray(result.z_slab)):
-            if xs[-1] >= lo and xs[0] <= hi:
-                a.plot(xs, 1e3 * zs, color="C1", label=label)
-                label = None
-        a.plot(xb[sel], 1e3 * np.asarray(result.z_base)[sel], color="C2", label="base")
+        a.plot(x, 1e3 * np.asarray(rail_deflection_at(result, x)), label=names[0])
+        for colour, name in enumerate(names[1:-1], start=1):
+            label = name
+            # one line per element of a discontinuous layer (a slab, a sleeper)
+            xs_all = np.atleast_2d(np.asarray(result.layers[f"x_{name}"]))
+            zs_all = np.atleast_2d(np.asarray(result.layers[f"z_{name}"]))
+            for xs, zs in zip(xs_all, zs_all):
+                if xs[-1] >= lo and xs[0] <= hi:
+                    a.plot(xs, 1e3 * zs, color=f"C{colour}", label=label)
+                    label = None
+        a.plot(xb[sel], 1e3 * np.asarray(result.z_base)[sel], color=f"C{len(names) - 1}",
+               label=names[-1])
         a.plot(xb[sel], 1e3 * np.asarray(result.settlement)[sel], "k--", label="subgrade (settled)")
         for a0, a1 in _unsupported_spans(xb, result.contact):
             if a1 >= lo and a0 <= hi:
@@ -71,13 +78,14 @@ def plot_static_deflections(result: StaticResult, path):
 
 
 def plot_static_forces(result: StaticResult, path):
-    """Fig. 11: fastener (rail-slab) and subgrade (track-subgrade) spring forces."""
+    """Fig. 11: the spring forces under the rail (fasteners) and on the subgrade."""
     lo, hi = _window(result)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     xr, xb = np.asarray(result.x_rail), np.asarray(result.x_base)
     a1.plot(xr, 1e-3 * np.asarray(result.fastener_force), ".-", ms=3)
     a1.set_ylabel("fastener force (kN)")
-    a1.set_title("Rail-slab contact force (compression +)")
+    names = result.track.layer_names
+    a1.set_title(f"{names[0].capitalize()}-{names[1]} contact force (compression +)")
     a2.plot(xb, 1e-3 * np.asarray(result.subgrade_force), ".-", ms=3, color="C2")
     a2.set_ylabel("subgrade force (kN)")
     a2.set_title("Track-subgrade contact force per spring")

@@ -51,10 +51,11 @@ class StaticResult:
     """m, fastener positions."""
     z_rail: Float[Array, " N"]
     """m, the rail's deflection at the fasteners."""
-    x_slab: Float[Array, "n_slabs N2"]
-    """m, each slab's node positions."""
-    z_slab: Float[Array, "n_slabs N2"]
-    """m, each slab's deflection at its nodes."""
+    layers: dict[str, Array]
+    """The family's own fields between rail and base (``track.layer_names[1:-1]``): for
+    each layer ``x_<name>`` (m, its nodes) and ``z_<name>`` (m, its deflection there), and
+    each inner spring's ``<name>_force`` (N, ``track.spring_names[1:-1]``); CRTS I:
+    ``x_slab``, ``z_slab`` (n_slabs, N2) and ``mortar_force`` (n_slabs, N2)."""
     x_base: Float[Array, " M"]
     """m, the concrete base's nodes (the subgrade springs' positions)."""
     z_base: Float[Array, " M"]
@@ -67,8 +68,6 @@ class StaticResult:
     """Engagement H in [0, 1] (exactly 0/1 for ExactContact)."""
     fastener_force: Float[Array, " N"]
     """N, each fastener's force (compression +; negative: rail pulled up)."""
-    mortar_force: Float[Array, "n_slabs N2"]
-    """N, each CA mortar spring's force under each slab."""
     subgrade_force: Float[Array, " M"]
     """N, each subgrade spring's force (0 where the base has lost contact)."""
     end_reactions: Float[Array, " 4"]

@@ -8,16 +8,20 @@ import numpy as np
 
 from . import metrics
 from .static import StaticResult, rail_deflection_at
-from .track import Track
+from .track import AbstractTrack
 
 __all__ = ["centre_unsupported_length", "far_field_mask", "static_summary", "dynamic_summary",
-           "leading_wheel_summary", "car_summaries", "fit_summary", "write_fit", "profile_name", "STATIC_KEYS",
+           "leading_wheel_summary", "car_summaries", "fit_summary", "write_fit", "profile_name", "static_keys",
+           "STATIC_KEYS",
            "DYNAMIC_KEYS", "RIDE_KEYS"]
 
-STATIC_KEYS = (
-    "rail_centre_deflection_mm",
-    "slab_centre_deflection_mm",
-    "base_centre_deflection_mm",
+def static_keys(track: AbstractTrack) -> tuple[str, ...]:
+    """The keys of ``static_summary`` for a track of this family, in order: each layer's
+    deflection at the section's centre, then the gap, the unsupported length and forces."""
+    return tuple(f"{name}_centre_deflection_mm" for name in track.layer_names) + STATIC_KEYS
+
+
+STATIC_KEYS = (  # after the layers' deflections
     "max_gap_mm",
     "centre_unsupported_length_m",
     "far_fastener_force_kN",
@@ -58,26 +62,26 @@ def centre_unsupported_length(result: StaticResult, x_centre: float) -> float:
     return float(hi - lo)
 
 
-def far_field_mask(track: Track, x, section) -> np.ndarray:
-    """Springs in whole slab periods at least ``FAR_DISTANCE`` from the section and the ends.
+def far_field_mask(track: AbstractTrack, x, section) -> np.ndarray:
+    """Springs in whole layout periods at least ``FAR_DISTANCE`` from the section and the
+    ends.
 
-    Averaging over whole periods removes the ripple that the slab joints put
-    on the spring forces.
+    Averaging over whole periods removes the ripple that the layout (slab joints,
+    sleepers) puts on the spring forces.
     """
-    geo = track.geometry
-    half = 0.5 * track.period
     lo, hi = section if section is not None else (np.inf, -np.inf)
     keep = np.zeros(np.shape(x), bool)
-    for c in geo.slab_centre:
-        a, b = c - half, c + half
-        if a - geo.x_start < FAR_DISTANCE or geo.x_end - b < FAR_DISTANCE:
+    for k in range(track.n_periods):
+        a = track.x_start + k * track.period
+        b = a + track.period
+        if a - track.x_start < FAR_DISTANCE or track.x_end - b < FAR_DISTANCE:
             continue
         if b > lo - FAR_DISTANCE and a < hi + FAR_DISTANCE:
             continue
         keep |= (x > a) & (x <= b)
     if not keep.any():
         raise ValueError(
-            f"the track is too short for a far field: no whole slab period lies "
+            f"the track is too short for a far field: no whole layout period lies "
             f"{FAR_DISTANCE:g} m from both the settled section and the track ends"
         )
     return keep
@@ -91,16 +95,16 @@ def static_summary(result: StaticResult) -> dict:
         centre = float(0.5 * (section[0] + section[1]))
     else:
         centre = 0.5 * (track.x_start + track.x_end)
-    x_base = np.asarray(result.x_base)
-    x_slab = np.asarray(result.x_slab)
-    i_base = int(np.argmin(np.abs(x_base - centre)))
-    i_slab = np.unravel_index(np.argmin(np.abs(x_slab - centre)), x_slab.shape)
     f1 = np.asarray(result.fastener_force)
     f3 = np.asarray(result.subgrade_force)
-    out = {
-        "rail_centre_deflection_mm": float(rail_deflection_at(result, centre)) * 1e3,
-        "slab_centre_deflection_mm": float(np.asarray(result.z_slab)[i_slab]) * 1e3,
-        "base_centre_deflection_mm": float(np.asarray(result.z_base)[i_base]) * 1e3,
+    out = {"rail_centre_deflection_mm": float(rail_deflection_at(result, centre)) * 1e3}
+    # every other layer at its node nearest the centre
+    nodes = dict(result.layers, x_base=result.x_base, z_base=result.z_base)
+    for name in track.layer_names[1:]:
+        x, z = np.asarray(nodes[f"x_{name}"]), np.asarray(nodes[f"z_{name}"])
+        out[f"{name}_centre_deflection_mm"] = float(z.flat[np.argmin(np.abs(x - centre))]) * 1e3
+    x_base = np.asarray(result.x_base)
+    out.update({
         "max_gap_mm": float(np.max(np.asarray(result.gap))) * 1e3,
         "centre_unsupported_length_m": centre_unsupported_length(result, centre),
         "far_fastener_force_kN": float(np.mean(f1[far_field_mask(track, np.asarray(result.x_rail), section)])) * 1e-3,
@@ -109,7 +113,7 @@ def static_summary(result: StaticResult) -> dict:
         "min_fastener_force_kN": float(np.min(f1)) * 1e-3,
         "max_subgrade_force_kN": float(np.max(f3)) * 1e-3,
         "contact_iterations": int(result.iterations),
-    }
+    })
     return out
 
 
@@ -225,7 +229,8 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
         **_pass_summary(first),
         resolution=resolution, vehicle=vehicle, multi_starts=int(result.grid.shape[0]),
         seconds=result.seconds,
-        slab_joint_m=float(first.track.x_start), slab_period_m=float(first.track.slab_period),
+        # where the model's layout periods (CRTS I: slabs) begin, and how long they are
+        layout_joint_m=float(first.track.x_start), layout_period_m=float(first.track.period),
     )
     summary.update(_noise_summary(result))
     # every pass's kinematics and noise (one entry for a single record)

@@ -239,9 +239,9 @@ def _bytes_per_case(track, modes, duration, dt):
     per-step series and the space-time fields; twice that for temporaries.
     """
     geo = track.geometry
-    n_upper = geo.x_rail.size + geo.x_slab.size + 2 * geo.slab_centre.size
+    n_upper = track.static_unknowns
     m = geo.x_base.size
-    n_track = modes.rail + geo.slab_centre.size * modes.slab + modes.base
+    n_track = track.modal_size(modes)
     steps = int(math.ceil(duration / dt))
     floats = (n_upper * (n_upper + m) + 3 * m * m + 3 * n_track * n_track + 18 * steps
               + (steps // 20 + 1) * (2 * geo.x_rail.size + m))

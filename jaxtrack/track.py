@@ -125,6 +125,30 @@ class AbstractTrack(abc.ABC):
     @abc.abstractmethod
     def default_modes(self) -> ModeCounts: ...
 
+    # --- its layers, by name, for read-outs, summaries and figures
+
+    @property
+    @abc.abstractmethod
+    def layer_names(self) -> tuple[str, ...]:
+        """The layers top to bottom: the rail first, the layer on the subgrade last; the
+        ones between are ``StaticResult.layers``' ``x_<name>`` / ``z_<name>``."""
+
+    @property
+    @abc.abstractmethod
+    def spring_names(self) -> tuple[str, ...]:
+        """The spring layers top to bottom: under the rail first, the subgrade last; the
+        ones between are ``StaticResult.layers``' ``<name>_force``."""
+
+    @property
+    @abc.abstractmethod
+    def static_unknowns(self) -> int:
+        """Displacements above the subgrade nodes in the static stage's condensed system
+        (its memory, with the nodes themselves)."""
+
+    @abc.abstractmethod
+    def modal_size(self, modes: ModeCounts) -> int:
+        """Modal coordinates of the dynamic stage's track with ``modes``."""
+
     # --- the periodic layout: the track is invariant under moves by whole periods, which
     # line runs (the moving segment), sweeps (lengthening) and scans (model coordinates) use
 
@@ -330,6 +354,17 @@ class Track(AbstractTrack):
 
     def default_modes(self) -> ModeCounts:
         return ModeCounts.for_track(self)
+
+    layer_names = ("rail", "slab", "base")
+    spring_names = ("fastener", "mortar", "subgrade")
+
+    @property
+    def static_unknowns(self) -> int:
+        geo = self.geometry
+        return geo.x_rail.size + geo.x_slab.size + 2 * self.n_slabs  # and each slab's rigid body
+
+    def modal_size(self, modes: ModeCounts) -> int:
+        return modes.rail + self.n_slabs * modes.slab + modes.base
 
     @property
     def period(self) -> float:

@@ -6,7 +6,7 @@ from _scenarios import run
 
 import jaxtrack as jt
 from jaxtrack.cli import main
-from jaxtrack.summary import STATIC_KEYS
+from jaxtrack.summary import static_keys
 
 
 def test_static_command_writes_its_files(tmp_path, capsys):
@@ -14,7 +14,7 @@ def test_static_command_writes_its_files(tmp_path, capsys):
     assert main(["static", "--amplitude-mm", "12", "--wavelength-m", "15", "--centre-m", "72.5",
                  "--out", str(out)]) == 0
     summary = json.loads((out / "static.json").read_text())
-    assert tuple(summary) == STATIC_KEYS
+    assert tuple(summary) == static_keys(jt.Track())
     assert all(isinstance(v, (int, float)) for v in summary.values())
     # the file reports the same solve, converted to mm
     track = jt.Track().centred_on(72.5)
@@ -95,7 +95,7 @@ def test_run_command_writes_summary_and_series(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == {"static", "dynamic", "vehicle", "cars"}
     assert summary["vehicle"] == "crh3" and summary["cars"] == 1
-    assert tuple(summary["static"]) == STATIC_KEYS
+    assert tuple(summary["static"]) == static_keys(jt.Track())
     assert set(summary["dynamic"]) == {"contact_failure", "perfect_contact"}
     for case, block in summary["dynamic"].items():
         assert tuple(block) == DYNAMIC_KEYS, case
@@ -186,7 +186,7 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
     assert summary["speed_kmh"] == pytest.approx(300.0, rel=1e-9)
     assert summary["x0_m"] == pytest.approx(25.0, abs=1e-9)
     assert summary["noise"]["model"] == "white"
-    assert summary["slab_joint_m"] == pytest.approx(2.5)
+    assert summary["layout_joint_m"] == pytest.approx(2.5)
     assert (out / "fit_acceleration.png").stat().st_size > 10_000
     assert (out / "fit_profile.png").stat().st_size > 10_000
     assert summary["method"] == "lm"

@@ -36,7 +36,7 @@ def test_each_slab_in_equilibrium():
     f1_on_slab = np.zeros(n * n2)
     np.add.at(f1_on_slab, geo.fastener_slab_node, np.asarray(r.fastener_force))
     f1_on_slab = f1_on_slab.reshape(n, n2)
-    f2 = np.asarray(r.mortar_force)
+    f2 = np.asarray(r.layers["mortar_force"])
     weight = float(track.slab_mass * track.g) * track.slab_length
     arm = geo.x_slab - geo.slab_centre[:, None]
     np.testing.assert_allclose(f1_on_slab.sum(1) + weight, f2.sum(1), rtol=1e-9)
@@ -73,10 +73,10 @@ def test_uniform_settlement_is_rigid_translation():
     r0 = jt.solve_static(track)
     r1 = jt.solve_static(track, jt.UniformSettlement(0.012))
     for name in ("z_rail", "z_slab", "z_base"):
-        np.testing.assert_allclose(np.asarray(getattr(r1, name)) - np.asarray(getattr(r0, name)),
+        np.testing.assert_allclose(np.asarray(_field(r1, name)) - np.asarray(_field(r0, name)),
                                    0.012, atol=1e-10)
     for name in ("fastener_force", "mortar_force", "subgrade_force", "end_reactions"):
-        np.testing.assert_allclose(getattr(r1, name), getattr(r0, name), rtol=1e-7, atol=0.05)
+        np.testing.assert_allclose(_field(r1, name), _field(r0, name), rtol=1e-7, atol=0.05)
 
 
 @pytest.mark.parametrize(
@@ -96,7 +96,7 @@ def test_agrees_with_stiffness_method(settlement, loads):
     np.testing.assert_array_equal(np.asarray(r.contact), fe["contact"])
     scale = np.abs(fe["z_base"]).max()
     for name in ("z_rail", "z_slab", "z_base"):
-        np.testing.assert_allclose(np.asarray(getattr(r, name)), fe[name], atol=1e-8 * scale)
+        np.testing.assert_allclose(np.asarray(_field(r, name)), fe[name], atol=1e-8 * scale)
 
 
 @pytest.mark.parametrize("k1, tol", [(3.0e6, 1e-3), (3.0e7, 1e-2)])
@@ -120,3 +120,8 @@ def test_point_load_against_hetenyi(k1, tol):
     d = np.abs(x - x0)
     expected = P * beta / (2 * k) * np.exp(-beta * d) * (np.cos(beta * d) + np.sin(beta * d))
     np.testing.assert_allclose(w, expected, atol=tol * expected.max())
+
+
+def _field(result, name):
+    """A result's field by name, the family's own layers (CRTS I's slab, mortar) included."""
+    return result.layers[name] if name in result.layers else getattr(result, name)

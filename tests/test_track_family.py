@@ -44,6 +44,13 @@ class Wrapped(AbstractTrack):
     def default_modes(self):
         return self.inner.default_modes()
 
+    layer_names = property(lambda self: self.inner.layer_names)
+    spring_names = property(lambda self: self.inner.spring_names)
+    static_unknowns = property(lambda self: self.inner.static_unknowns)
+
+    def modal_size(self, modes):
+        return self.inner.modal_size(modes)
+
     period = property(lambda self: self.inner.period)
     n_periods = property(lambda self: self.inner.n_periods)
 
@@ -74,8 +81,11 @@ def test_static_stage_uses_only_the_interface():
     track = jt.Track()
     a = jt.solve_static(track, SETTLED)
     b = jt.solve_static(Wrapped(track), SETTLED)
-    for name in ("z_rail", "z_slab", "z_base", "subgrade_force", "end_reactions"):
+    for name in ("z_rail", "z_base", "subgrade_force", "end_reactions"):
         np.testing.assert_array_equal(np.asarray(getattr(b, name)), np.asarray(getattr(a, name)))
+    assert b.layers.keys() == a.layers.keys() == {"x_slab", "z_slab", "mortar_force"}
+    for name in a.layers:
+        np.testing.assert_array_equal(np.asarray(b.layers[name]), np.asarray(a.layers[name]))
     x = jnp.linspace(20.0, 120.0, 9)
     np.testing.assert_array_equal(np.asarray(jt.rail_deflection_at(b, x)),
                                   np.asarray(jt.rail_deflection_at(a, x)))

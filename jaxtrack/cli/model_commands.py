@@ -32,15 +32,20 @@ def _cmd_static(args) -> int:
     track, settlement, _, result = static_case(args)
     summary = static_summary(result)
     (out / "static.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # the family's own layers (CRTS I: x_slab_m, z_slab_mm, mortar_force_kN) beside the rest
+    edge = {"x": ("m", 1.0), "z": ("mm", 1e3), "force": ("kN", 1e-3)}
+    layers = {}
+    for name, value in result.layers.items():
+        kind = "force" if name.endswith("_force") else name.split("_", 1)[0]
+        unit, scale = edge[kind]
+        layers[f"{name}_{unit}"] = scale * np.asarray(value)
     np.savez(
         out / "static.npz",
         x_rail_m=result.x_rail, z_rail_mm=1e3 * np.asarray(result.z_rail),
-        x_slab_m=result.x_slab, z_slab_mm=1e3 * np.asarray(result.z_slab),
         x_base_m=result.x_base, z_base_mm=1e3 * np.asarray(result.z_base),
         settlement_mm=1e3 * np.asarray(result.settlement), gap_mm=1e3 * np.asarray(result.gap),
         contact=result.contact, fastener_force_kN=1e-3 * np.asarray(result.fastener_force),
-        mortar_force_kN=1e-3 * np.asarray(result.mortar_force),
-        subgrade_force_kN=1e-3 * np.asarray(result.subgrade_force),
+        subgrade_force_kN=1e-3 * np.asarray(result.subgrade_force), **layers,
     )
     args.figures.draw("plot_static_deflections", result, out / "fig10_static_deflections.png")
     args.figures.draw("plot_static_forces", result, out / "fig11_static_forces.png")
