@@ -18,7 +18,7 @@ import numpy as np
 
 from ._xla import as_slice
 from .influence import chord_flexibility, simply_supported_point, simply_supported_uniform
-from .modal import MirroredSines, free_free_roots, free_free_shapes, sine_shapes
+from .modal import MirroredSines, free_free_roots, free_free_shapes, sine_shapes, sine_shift
 
 
 class StaticOperators(NamedTuple):
@@ -298,6 +298,18 @@ class ModalTrack:
         a, b = self.nr, self.nr + self.n * self.ns
         return X[:a], X[a:b].reshape(self.n, self.ns), X[b:self.n_track]
 
+    def hand_over(self, X, moved, maps):
+        """The modal rows ``X`` (k, n_track) on the segment moved by ``moved`` slabs (traced),
+        ``maps`` that move's (rail, base) projections: the slabs that stay pass on, those
+        that enter at the front start at rest."""
+        P_r, P_b = maps
+        a, b = self.nr, self.nr + self.n * self.ns
+        slabs = X[:, a:b].reshape(len(X), self.n, self.ns)
+        keep = jnp.arange(self.n) < self.n - moved
+        slabs = jnp.where(keep[None, :, None], jnp.roll(slabs, -moved, axis=1), 0.0)
+        return jnp.concatenate([X[:, :a] @ P_r.T, slabs.reshape(len(X), -1),
+                                X[:, b:self.n_track] @ P_b.T], axis=1)
+
     def rail_shapes_at(self, x):
         """(..., nr) the rail's modes at positions ``x`` (m)."""
         return sine_shapes(jnp.asarray(x) - self.geo.x_start, self.track.length,
@@ -357,3 +369,11 @@ class ModalTrack:
         lay = self._lay
         blocks = jnp.pad(f2, ((0, 0), (lay.first, lay.per - lay.first - self.n2)))
         return blocks.ravel()[:self.geo.x_base.size]
+
+
+def hand_over_maps(track, modes, shifts):
+    """(rail, base) projections (len(shifts), n, n) of the sine modes onto a segment moved
+    by each of ``shifts`` slabs (``ModalTrack.hand_over``)."""
+    L = float(track.length)
+    return tuple(np.stack([sine_shift(n, L, k * track.period) for k in shifts])
+                 for n in (modes.rail, modes.base))

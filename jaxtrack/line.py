@@ -11,10 +11,11 @@ equilibrium (stage 1 on the new stretch of settled line, without the vehicle):
 
     q_new = S_new + P (q_old - S_old),   v_new = P v_old,   a_new = P a_old
 
-``P`` is the mass-weighted (L2) projection of the old sine modes, moved by the
-hop, onto the new ones (closed form, rail and base), and slab modes pass from
-slab to slab unchanged; what leaves the segment's rear end and what enters at
-its front are far from the vehicle, where the dynamic part is nil. Zhai's
+``P`` is the track family's hand-over (``AbstractTrack.hand_over_maps``,
+``ModalTrack.hand_over``); for CRTS I the mass-weighted (L2) projection of the old
+sine modes, moved by the hop, onto the new ones (closed form, rail and base), the
+slab modes passing from slab to slab unchanged; what leaves the segment's rear end
+and what enters at its front are far from the vehicle, where the dynamic part is nil. Zhai's
 two-step history (the previous step's accelerations) is handed over the same
 way, so no step restarts the scheme. The vehicle's coordinates are absolute and
 pass unchanged. Settlement and irregularity are evaluated in line coordinates.
@@ -226,27 +227,6 @@ def _trajectory_hops(trajectory, t):
     return lead, v, acc, jerk
 
 
-@functools.lru_cache(maxsize=32)
-def _sine_shift(n, length, d):
-    """(n, n) ``P_jk = (2/L) int_0^{L-d} sin(j pi s/L) sin(k pi (s+d)/L) ds``: sine modes of
-    a span moved by ``d`` onto those of the span, the stretch that left it dropped."""
-    if d == 0.0:
-        return np.eye(n)
-    j = np.arange(1, n + 1)[:, None]
-    k = np.arange(1, n + 1)[None, :]
-    ell, beta = length - d, k * np.pi * d / length
-
-    def cos_integral(alpha, phase):  # int_0^ell cos(alpha s + phase) ds
-        safe = np.where(alpha == 0.0, 1.0, alpha)
-        return np.where(alpha == 0.0, ell * np.cos(phase),
-                        (np.sin(alpha * ell + phase) - np.sin(phase)) / safe)
-
-    w = np.pi / length
-    out = (cos_integral((j - k) * w, -beta) - cos_integral((j + k) * w, beta)) / length
-    out.flags.writeable = False
-    return out
-
-
 @readable_errors
 def simulate_line(scenario: Scenario, *, duration: float, modes: ModeCounts | None = None,
                   dt: float = DEFAULT_DT, hop: float = DEFAULT_HOP, save_every: int = 20,
@@ -299,15 +279,11 @@ def simulate_line(scenario: Scenario, *, duration: float, modes: ModeCounts | No
                           plan.acceleration[0], plan.jerk[0])
     X0, start_result = _start(first, modes=modes)
     check_time_step(first, modes=modes, dt=float(dt), X0=X0)
-    L = float(track.length)
-    tm_counts = (modes.rail, modes.base)
-    P_r = np.stack([_sine_shift(tm_counts[0], L, s * track.period) for s in plan.shifts])
-    P_b = np.stack([_sine_shift(tm_counts[1], L, s * track.period) for s in plan.shifts])
+    maps = jax.tree.map(jnp.asarray, track.hand_over_maps(modes, plan.shifts))
     hops = (jnp.asarray(plan.offsets), jnp.asarray(plan.moves), jnp.asarray(plan.x_local),
             jnp.asarray(plan.speed), jnp.asarray(plan.acceleration), jnp.asarray(plan.jerk))
-    out = _run_line(scenario, X0, hops, jnp.asarray(P_r), jnp.asarray(P_b),
-                    jnp.asarray(plan.shifts), modes=modes, dt=float(dt),
-                    hop_steps=plan.hop_steps, save_every=int(save_every))
+    out = _run_line(scenario, X0, hops, maps, jnp.asarray(plan.shifts), modes=modes,
+                    dt=float(dt), hop_steps=plan.hop_steps, save_every=int(save_every))
     return dataclasses.replace(out, result=out.result.at[0].max(start_result))
 
 
@@ -339,19 +315,8 @@ def _start(scenario, *, modes):
     return Model(scenario, modes, DEFAULT_DT).initial_state()
 
 
-def _hand_over(tm, X, moved_slabs, P_r, P_b):
-    """The track part of ``X`` (rows: state, velocity, acceleration) on the next segment."""
-    r = [tm.split(x) for x in X]
-    rail = jnp.stack([x[0] for x in r]) @ P_r.T
-    slabs = jnp.stack([x[1] for x in r])
-    keep = jnp.arange(tm.n) < tm.n - moved_slabs  # slabs that stay on the segment
-    slabs = jnp.where(keep[None, :, None], jnp.roll(slabs, -moved_slabs, axis=1), 0.0)
-    base = jnp.stack([x[2] for x in r]) @ P_b.T
-    return jnp.concatenate([rail, slabs.reshape(len(X), -1), base], axis=1)
-
-
 @functools.partial(jax.jit, static_argnames=("modes", "dt", "hop_steps", "save_every"))
-def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, save_every):
+def _run_line(scenario, X0, hops, maps, shifts, *, modes, dt, hop_steps, save_every):
     offsets, moves, x_local, speed, acceleration, jerk = hops
     first = Model(_hop_scenario(scenario, offsets[0], x_local[0], speed[0], acceleration[0],
                                  jerk[0]), modes, dt)
@@ -365,9 +330,8 @@ def _run_line(scenario, X0, hops, P_r, P_b, shifts, *, modes, dt, hop_steps, sav
         offset, move, x_l, v, a, j = xs
         model = Model(_hop_scenario(scenario, offset, x_l, v, a, j), modes, dt)
         S_new, result = model.track_at_rest()
-        moved = shifts[move]
-        track = _hand_over(model.tm, (X[:nt] - S_old, V[:nt], A[:nt]), moved, P_r[move],
-                           P_b[move])
+        track = model.tm.hand_over(jnp.stack([X[:nt] - S_old, V[:nt], A[:nt]]),
+                                   shifts[move], jax.tree.map(lambda m: m[move], maps))
         X = X.at[:nt].set(S_new + track[0])
         V = V.at[:nt].set(track[1])
         A = A.at[:nt].set(track[2])

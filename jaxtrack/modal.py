@@ -24,7 +24,7 @@ from ._pytree import check_range, pytree_dataclass, static
 if TYPE_CHECKING:
     from .track import AbstractTrack
 
-__all__ = ["ModeCounts", "MirroredSines", "free_free_roots", "free_free_shapes", "DEFAULT_RAIL_WAVELENGTH",
+__all__ = ["ModeCounts", "MirroredSines", "free_free_roots", "free_free_shapes", "sine_shift", "DEFAULT_RAIL_WAVELENGTH",
            "DEFAULT_BASE_WAVELENGTH", "DEFAULT_SLAB_ELASTIC_MODES"]
 
 # Shortest modal wavelength kept in the rail: twice the fastener spacing, so the
@@ -263,3 +263,24 @@ def _halves_product_jvp(primals, tangents):
 
 
 _halves_product.defjvp(_halves_product_jvp, symbolic_zeros=True)
+
+
+@functools.lru_cache(maxsize=32)
+def sine_shift(n, length, d):
+    """(n, n) ``P_jk = (2/L) int_0^{L-d} sin(j pi s/L) sin(k pi (s+d)/L) ds``: sine modes of
+    a span moved by ``d`` onto those of the span, the stretch that left it dropped."""
+    if d == 0.0:
+        return np.eye(n)
+    j = np.arange(1, n + 1)[:, None]
+    k = np.arange(1, n + 1)[None, :]
+    ell, beta = length - d, k * np.pi * d / length
+
+    def cos_integral(alpha, phase):  # int_0^ell cos(alpha s + phase) ds
+        safe = np.where(alpha == 0.0, 1.0, alpha)
+        return np.where(alpha == 0.0, ell * np.cos(phase),
+                        (np.sin(alpha * ell + phase) - np.sin(phase)) / safe)
+
+    w = np.pi / length
+    out = (cos_integral((j - k) * w, -beta) - cos_integral((j + k) * w, beta)) / length
+    out.flags.writeable = False
+    return out

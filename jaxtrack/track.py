@@ -12,7 +12,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
 import jax.numpy as jnp
@@ -74,8 +74,12 @@ class AbstractTrack(abc.ABC):
       ``base_deflection_at`` read the solution off anywhere;
     * dynamic stage: ``modal(modes)`` is the track in modal coordinates
       (``jaxtrack._crts1.ModalTrack`` is the worked example: state layout,
-      spring forces, modal accelerations, rail shapes under the wheels), and
-      ``default_modes()`` the mode counts used when none are given.
+      spring forces, modal accelerations, rail shapes under the wheels, the state
+      handed over to a line run's moved segment), and ``default_modes()`` the mode
+      counts used when none are given;
+    * its layers by name (``layer_names``, ``spring_names``; the ones between rail and
+      base are ``StaticResult.layers``), its sizes (``static_unknowns``,
+      ``modal_size``) and its periodic layout (below).
 
     Layout-only parts are static and cached per layout, so each trace reuses them.
     """
@@ -161,6 +165,13 @@ class AbstractTrack(abc.ABC):
     @abc.abstractmethod
     def n_periods(self) -> int:
         """Whole periods from ``x_start`` to ``x_end``."""
+
+    @abc.abstractmethod
+    def hand_over_maps(self, modes: ModeCounts, shifts: Sequence[int]):
+        """What carries the modal state onto this segment moved by each of ``shifts`` whole
+        periods (a pytree of arrays, each with a leading axis of ``len(shifts)``): a line
+        run hands ``modal(modes).hand_over(rows, moved, maps[k])`` the rows of state,
+        velocity and acceleration at each hop."""
 
     @abc.abstractmethod
     def with_periods(self, n: int) -> AbstractTrack:
@@ -373,6 +384,9 @@ class Track(AbstractTrack):
     @property
     def n_periods(self) -> int:
         return self.n_slabs
+
+    def hand_over_maps(self, modes: ModeCounts, shifts: Sequence[int]):
+        return _crts1.hand_over_maps(self, modes, tuple(int(k) for k in shifts))
 
     def with_periods(self, n: int) -> Track:
         return dataclasses.replace(self, n_slabs=int(n))

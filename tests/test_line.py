@@ -6,7 +6,8 @@ import pytest
 
 import jaxtrack as jt
 from jaxtrack.cli import main
-from jaxtrack.line import _sine_shift, line_reach, simulate_line
+from jaxtrack.line import line_reach, simulate_line
+from jaxtrack.modal import sine_shift
 from jaxtrack.record import read_record
 from jaxtrack.resolution import model_resolution
 
@@ -23,8 +24,8 @@ def test_sine_shift_is_the_projection_of_the_moved_modes():
     w = np.full(s.size, s[1] - s[0])  # trapezoid weights
     w[[0, -1]] *= 0.5
     quad = 2.0 / L * (here * w) @ moved.T
-    np.testing.assert_allclose(_sine_shift(n, L, d), quad, atol=1e-10)
-    np.testing.assert_array_equal(_sine_shift(n, L, 0.0), np.eye(n))
+    np.testing.assert_allclose(sine_shift(n, L, d), quad, atol=1e-10)
+    np.testing.assert_array_equal(sine_shift(n, L, 0.0), np.eye(n))
 
 
 @pytest.mark.slow

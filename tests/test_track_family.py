@@ -54,6 +54,9 @@ class Wrapped(AbstractTrack):
     period = property(lambda self: self.inner.period)
     n_periods = property(lambda self: self.inner.n_periods)
 
+    def hand_over_maps(self, modes, shifts):
+        return self.inner.hand_over_maps(modes, shifts)
+
     def with_periods(self, n):
         return Wrapped(self.inner.with_periods(n))
 
