@@ -1,8 +1,11 @@
-"""Model resolution presets: the time step and the shortest modal wavelengths kept."""
+"""Model resolution presets: the time step and the shortest modal wavelengths kept.
+
+A track family turns a preset's name into its own mode counts and time step
+(``AbstractTrack.resolution``); ``RESOLUTIONS`` are the presets' values for families
+whose rail and base are sine-mode beams (CRTS I).
+"""
 
 from __future__ import annotations
-
-from .modal import ModeCounts
 
 __all__ = ["RESOLUTIONS", "model_resolution"]
 
@@ -18,8 +21,7 @@ RESOLUTIONS = {
 
 
 def model_resolution(track, name: str = "paper"):
-    """``(modes, dt)`` of the preset ``name`` for ``track``."""
+    """``(modes, dt)`` of the preset ``name`` for ``track`` (its family's own counts)."""
     if name not in RESOLUTIONS:
         raise ValueError(f"resolution must be one of {', '.join(RESOLUTIONS)}; got {name!r}")
-    dt, rail_wl, base_wl = RESOLUTIONS[name]
-    return ModeCounts.for_track(track, rail_wavelength=rail_wl, base_wavelength=base_wl), dt
+    return track.resolution(name)

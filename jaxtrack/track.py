@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Float, Int, PyTree
 
 from . import _crts1
 from ._pytree import check_positive, check_range, pytree_dataclass, static
@@ -129,6 +129,12 @@ class AbstractTrack(abc.ABC):
     @abc.abstractmethod
     def default_modes(self) -> ModeCounts: ...
 
+    @abc.abstractmethod
+    def resolution(self, name: str) -> tuple[ModeCounts, float]:
+        """``(modes, dt)`` of the resolution preset ``name`` (``resolution.RESOLUTIONS``'
+        names: "paper", "coarse") for this track: its own mode counts (a family may have
+        its own counts class, a pytree dataclass of static ints) and time step (s)."""
+
     # --- its layers, by name, for read-outs, summaries and figures
 
     @property
@@ -167,7 +173,7 @@ class AbstractTrack(abc.ABC):
         """Whole periods from ``x_start`` to ``x_end``."""
 
     @abc.abstractmethod
-    def hand_over_maps(self, modes: ModeCounts, shifts: Sequence[int]):
+    def hand_over_maps(self, modes: ModeCounts, shifts: Sequence[int]) -> PyTree[np.ndarray]:
         """What carries the modal state onto this segment moved by each of ``shifts`` whole
         periods (a pytree of arrays, each with a leading axis of ``len(shifts)``): a line
         run hands ``modal(modes).hand_over(rows, moved, maps[k])`` the rows of state,
@@ -366,6 +372,12 @@ class Track(AbstractTrack):
     def default_modes(self) -> ModeCounts:
         return ModeCounts.for_track(self)
 
+    def resolution(self, name: str) -> tuple[ModeCounts, float]:
+        from .resolution import RESOLUTIONS
+
+        dt, rail_wl, base_wl = RESOLUTIONS[name]
+        return ModeCounts.for_track(self, rail_wavelength=rail_wl, base_wavelength=base_wl), dt
+
     layer_names = ("rail", "slab", "base")
     spring_names = ("fastener", "mortar", "subgrade")
 
@@ -385,7 +397,7 @@ class Track(AbstractTrack):
     def n_periods(self) -> int:
         return self.n_slabs
 
-    def hand_over_maps(self, modes: ModeCounts, shifts: Sequence[int]):
+    def hand_over_maps(self, modes: ModeCounts, shifts: Sequence[int]) -> PyTree[np.ndarray]:
         return _crts1.hand_over_maps(self, modes, tuple(int(k) for k in shifts))
 
     def with_periods(self, n: int) -> Track:

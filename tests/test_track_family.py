@@ -44,6 +44,9 @@ class Wrapped(AbstractTrack):
     def default_modes(self):
         return self.inner.default_modes()
 
+    def resolution(self, name):
+        return self.inner.resolution(name)
+
     layer_names = property(lambda self: self.inner.layer_names)
     spring_names = property(lambda self: self.inner.spring_names)
     static_unknowns = property(lambda self: self.inner.static_unknowns)

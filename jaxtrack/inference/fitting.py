@@ -340,8 +340,9 @@ def _screening(passes, data, screen):
     out, changed = [], False
     for e, d in zip(passes, data):
         modes, dt = model_resolution(e.track, screen)
-        counts = ((modes.rail, e.modes.rail), (modes.slab, e.modes.slab),
-                  (modes.base, e.modes.base))
+        # every count of the family's own counts class, whatever its fields
+        counts = [(getattr(modes, f.name), getattr(e.modes, f.name))
+                  for f in dataclasses.fields(modes)]
         coarser = dt >= e.dt and all(a <= b for a, b in counts) and (
             dt > e.dt or any(a < b for a, b in counts))
         out.append(dataclasses.replace(d, modes=modes, dt=dt) if coarser else d)

@@ -242,7 +242,7 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
             "template_amplitude_m": TEMPLATE_AMPLITUDE, "calibration_km": int(calibration_km),
             "length_km": line.length_km, "sensor_offset_m": float(sensor_offset),
             "sensor_car": int(sensor_car),
-            "modes": [modes.rail, modes.slab, modes.base], "dt_s": dt,
+            "modes": list(dataclasses.astuple(modes)), "dt_s": dt,
             "skipped": [[float(t[a]), float(t[b - 1])] for a, b in line.short],
             "merged_peaks": merged,
             "seconds": {"templates_and_noise_spectra": model.seconds,
