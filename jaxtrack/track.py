@@ -13,7 +13,7 @@ import abc
 import dataclasses
 import functools
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import jax.numpy as jnp
 import numpy as np
@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from .contact import ContactLaw
     from .static import StaticResult
 
-__all__ = ["AbstractTrack", "Track", "TrackGeometry", "ASSUMED", "TRACKS", "track_preset"]
+__all__ = ["AbstractTrack", "Track", "Geometry", "TrackGeometry", "ASSUMED", "TRACKS", "track_preset"]
 
 # Every number below that Table 2 does not give, with where it comes from.
 ASSUMED = {
@@ -47,8 +47,18 @@ ASSUMED = {
 }
 
 
+class Geometry(Protocol):
+    """What the stages read of any family's layout (numpy, m, absolute): the track ends,
+    the rail's nodes (its springs) and the subgrade springs' nodes on the bottom layer."""
+
+    x_start: float
+    x_end: float
+    x_rail: Float[np.ndarray, " N"]
+    x_base: Float[np.ndarray, " M"]
+
+
 class TrackGeometry(NamedTuple):
-    """Node coordinates (m, absolute) and how the layers' nodes line up."""
+    """CRTS I's layout: node coordinates (m, absolute) and how the layers' nodes line up."""
 
     x_start: float
     x_end: float
@@ -91,7 +101,7 @@ class AbstractTrack(abc.ABC):
 
     @property
     @abc.abstractmethod
-    def geometry(self) -> TrackGeometry: ...
+    def geometry(self) -> Geometry: ...
 
     @property
     @abc.abstractmethod

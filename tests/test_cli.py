@@ -163,7 +163,7 @@ def test_sweep_command_bad_grid(tmp_path, capsys):
 @pytest.mark.slow
 def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsys):
     """The twin experiment through the CLI: 5 % noise, the start 30 % off in A and s, 0.3 s in c."""
-    model = ["--resolution", "coarse", "--track-slabs", "14"]
+    model = ["--resolution", "coarse", "--track-periods", "14"]
     record = tmp_path / "measured.csv"
     assert main(["synth", "--amplitude-mm", "10", "--wavelength-m", "10", "--centre-m", "40",
                  "--noise", "0.05", "--seed", "3", "--x0-m", "25", *model,

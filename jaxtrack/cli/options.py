@@ -140,7 +140,9 @@ def parse_grid(spec: str, option: str):
     return np.asarray(values)
 
 
-def add_model_args(p, slabs=None):
+def add_model_args(p, periods=None):
+    """The model's options; ``periods``: the command's default track length in layout
+    periods (None: the family's default track's)."""
     from ..resolution import RESOLUTIONS
     from ..track import Track
 
@@ -148,15 +150,18 @@ def add_model_args(p, slabs=None):
                    help="model resolution: paper (dt 1e-4 s, rail modes to 1.25 m) or coarse "
                         "(dt 2e-4 s, rail modes to 2.5 m; ~2%% off in car-body acceleration, "
                         "2.5x faster)")
-    default = Track() if slabs is None else Track(n_slabs=slabs)
+    crts1 = Track() if periods is None else Track(n_slabs=periods)
     add_track_arg(p)
-    p.add_argument("--track-slabs", type=int, default=default.n_slabs,
-                   help=f"track length in slabs of {default.slab_period:g} m, from x = "
-                        f"{default.x_start:g} m (default {default.n_slabs}: {default.length:g} m)")
-    p.add_argument("--slab-joint-m", type=float, default=None,
-                   help="a slab joint's position in the record's coordinates (m): the model's "
-                        f"slabs are laid from it (default: joints at {default.x_start:g} + "
-                        f"{default.slab_period:g} k m, a slab centred at 70 m)")
+    p.add_argument("--track-periods", "--track-slabs", dest="track_periods", type=int,
+                   default=periods,
+                   help="track length in the family's layout periods from its x_start (CRTS I: "
+                        f"slabs of {crts1.period:g} m from x = {crts1.x_start:g} m; default "
+                        f"{crts1.n_periods}: {crts1.length:g} m)")
+    p.add_argument("--joint-m", "--slab-joint-m", dest="joint_m", type=float, default=None,
+                   help="where a layout period begins in the record's coordinates (m; CRTS I: a "
+                        "slab joint): the model's layout is laid from it (default: CRTS I's "
+                        f"joints at {crts1.x_start:g} + {crts1.period:g} k m, a slab centred at "
+                        "70 m)")
     p.add_argument("--sensor-offset-m", type=float, default=0.0,
                    help="accelerometer position ahead of the car-body centre (m; default 0, "
                         "the centre; +8.75 is above the front bogie)")
@@ -165,9 +170,11 @@ def add_model_args(p, slabs=None):
 def model_setup(args):
     from ..resolution import model_resolution
 
-    track = track_base(args).with_periods(args.track_slabs)
-    if args.slab_joint_m is not None:
-        track = track.with_joint_at(args.slab_joint_m)
+    track = track_base(args)
+    if args.track_periods is not None:
+        track = track.with_periods(args.track_periods)
+    if args.joint_m is not None:
+        track = track.with_joint_at(args.joint_m)
     modes, dt = model_resolution(track, args.resolution)
     return track, modes, dt
 

@@ -280,7 +280,7 @@ def synth_args(p):
                    help="record length (s; default: until the rear wheelset is 20 m past)")
     p.add_argument("--line-m", type=float, default=None,
                    help="a record over this many metres of line from --x0-m, settlements "
-                        "anywhere on it: one continuous run on a track segment (--track-slabs) "
+                        "anywhere on it: one continuous run on a track segment (--track-periods) "
                         "that moves with the train (jaxtrack.line; ~10 s per km at 300 km/h)")
     p.add_argument("--positions", default=None, metavar="CSV",
                    help="a line record (as --line-m) following the speed profile in CSV "
@@ -375,7 +375,7 @@ def scan_args(p):
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the calibration records")
     add_smooth_width_arg(p)
     add_vehicle_arg(p)
-    add_model_args(p, slabs=SCAN_SLABS)
+    add_model_args(p, periods=SCAN_SLABS)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_scan)
 
