@@ -82,12 +82,13 @@ def plot_static_forces(result: StaticResult, path):
     lo, hi = _window(result)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     xr, xb = np.asarray(result.x_rail), np.asarray(result.x_base)
+    springs = result.track.spring_names
     a1.plot(xr, 1e-3 * np.asarray(result.fastener_force), ".-", ms=3)
-    a1.set_ylabel("fastener force (kN)")
+    a1.set_ylabel(f"{springs[0]} force (kN)")
     names = result.track.layer_names
     a1.set_title(f"{names[0].capitalize()}-{names[1]} contact force (compression +)")
     a2.plot(xb, 1e-3 * np.asarray(result.subgrade_force), ".-", ms=3, color="C2")
-    a2.set_ylabel("subgrade force (kN)")
+    a2.set_ylabel(f"{springs[-1]} force (kN)")
     a2.set_title("Track-subgrade contact force per spring")
     a2.set_xlabel("x (m)")
     for a in (a1, a2):

@@ -44,7 +44,9 @@ def remember_checks(directory: str | os.PathLike | None) -> None:
     that only depends on the model. What is kept is that result (the highest frequency and
     its damping ratio), in a file named by a digest of everything it depends on: the
     scenario's structure and values, the initial state, the modal resolution, jaxtrack's
-    source and JAX's version; ``dt`` is checked against it on every call.
+    source and JAX's version; ``dt`` is checked against it on every call. A model holding
+    a class defined outside jaxtrack (a user's own track family) is checked afresh each
+    time: its code is not in the digest.
     """
     _REMEMBERED["directory"] = None if directory is None else pathlib.Path(directory)
 
@@ -59,14 +61,29 @@ def _source_digest() -> str:
     return h.hexdigest()
 
 
+def _node_types(treedef):
+    data = treedef.node_data()
+    own = [] if data is None else [data[0]]
+    return own + [t for child in treedef.children() for t in _node_types(child)]
+
+
 def _check_file(scenario, X0, modes):
+    """The file of this model's remembered check; None where it cannot be named safely: a
+    class from outside jaxtrack in the model (its code is not in the digest, and the
+    structure's text names classes by their short names) or a leaf that is not numbers."""
     where = _REMEMBERED["directory"]
     if where is None:
         return None
     leaves, treedef = jax.tree_util.tree_flatten((scenario, X0))
-    h = hashlib.sha256(f"{_source_digest()} {treedef} {modes!r}".encode())
-    for leaf in leaves:
-        a = np.asarray(leaf)
+    types = _node_types(treedef) + [type(modes)]
+    if any(t.__module__.split(".")[0] not in ("jaxtrack", "builtins") for t in types):
+        return None
+    arrays = [np.asarray(leaf) for leaf in leaves]
+    if any(a.dtype.kind not in "biuf" for a in arrays):
+        return None
+    names = " ".join(f"{t.__module__}.{t.__qualname__}" for t in types)
+    h = hashlib.sha256(f"{_source_digest()} {names} {treedef} {modes!r}".encode())
+    for a in arrays:
         h.update(f"{a.dtype} {a.shape}".encode())
         h.update(np.ascontiguousarray(a).tobytes())
     return where / f"time-step-{h.hexdigest()[:32]}.json"

@@ -8,7 +8,7 @@ import numpy as np
 
 from . import metrics
 from .static import StaticResult, rail_deflection_at
-from .track import AbstractTrack
+from .track import AbstractTrack, Track
 
 __all__ = ["centre_unsupported_length", "far_field_mask", "static_summary", "dynamic_summary",
            "leading_wheel_summary", "car_summaries", "fit_summary", "write_fit", "profile_name", "static_keys",
@@ -18,10 +18,10 @@ __all__ = ["centre_unsupported_length", "far_field_mask", "static_summary", "dyn
 def static_keys(track: AbstractTrack) -> tuple[str, ...]:
     """The keys of ``static_summary`` for a track of this family, in order: each layer's
     deflection at the section's centre, then the gap, the unsupported length and forces."""
-    return tuple(f"{name}_centre_deflection_mm" for name in track.layer_names) + STATIC_KEYS
+    return tuple(f"{name}_centre_deflection_mm" for name in track.layer_names) + _AFTER_LAYERS
 
 
-STATIC_KEYS = (  # after the layers' deflections
+_AFTER_LAYERS = (
     "max_gap_mm",
     "centre_unsupported_length_m",
     "far_fastener_force_kN",
@@ -31,6 +31,7 @@ STATIC_KEYS = (  # after the layers' deflections
     "max_subgrade_force_kN",
     "contact_iterations",
 )
+STATIC_KEYS = static_keys(Track())  # the paper's track's (CRTS I)
 
 # a spring is "far" when it is this far from the settled section and from the track ends
 FAR_DISTANCE = 20.0  # m

@@ -51,10 +51,17 @@ class Geometry(Protocol):
     """What the stages read of any family's layout (numpy, m, absolute): the track ends,
     the rail's nodes (its springs) and the subgrade springs' nodes on the bottom layer."""
 
-    x_start: float
-    x_end: float
-    x_rail: Float[np.ndarray, " N"]
-    x_base: Float[np.ndarray, " M"]
+    @property
+    def x_start(self) -> float: ...
+
+    @property
+    def x_end(self) -> float: ...
+
+    @property
+    def x_rail(self) -> Float[np.ndarray, " N"]: ...
+
+    @property
+    def x_base(self) -> Float[np.ndarray, " M"]: ...
 
 
 class TrackGeometry(NamedTuple):
@@ -185,9 +192,9 @@ class AbstractTrack(abc.ABC):
     @abc.abstractmethod
     def hand_over_maps(self, modes: ModeCounts, shifts: Sequence[int]) -> PyTree[np.ndarray]:
         """What carries the modal state onto this segment moved by each of ``shifts`` whole
-        periods (a pytree of arrays, each with a leading axis of ``len(shifts)``): a line
-        run hands ``modal(modes).hand_over(rows, moved, maps[k])`` the rows of state,
-        velocity and acceleration at each hop."""
+        periods (a pytree of arrays, each with a leading axis of ``len(shifts)``): at each
+        hop a line run hands ``modal(modes).hand_over(rows, moved, maps_k)`` the rows of
+        state, velocity and acceleration, ``maps_k`` the pytree's slice for that move."""
 
     @abc.abstractmethod
     def with_periods(self, n: int) -> AbstractTrack:

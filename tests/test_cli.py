@@ -280,7 +280,7 @@ def test_a_figure_that_fails_in_the_worker_fails_the_command(tmp_path):
 
     figures = Figures(background=True)
     figures.draw("no_such_figure", tmp_path / "x.png")
-    with pytest.raises(AttributeError, match="no_such_figure"):
+    with pytest.raises(RuntimeError, match="no_such_figure failed .* AttributeError"):
         figures.close()
     assert not multiprocessing.active_children()
     figures.close()  # closing again is harmless

@@ -7,6 +7,7 @@ import pytest
 from _scenarios import run
 
 import jaxtrack as jt
+from jaxtrack._pytree import pytree_dataclass
 
 TRACK = jt.Track()
 VEHICLE = jt.Vehicle()
@@ -197,6 +198,13 @@ def test_a_remembered_time_step_check_is_the_check(tmp_path, monkeypatch):
     deeper = jt.Scenario(TRACK, VEHICLE, jt.CosineSettlement(0.015, 10.0, 70.0))
     with pytest.raises(AssertionError, match="computed again"):
         stability.check_time_step(deeper, modes=modes, dt=1e-4)
+
+    @pytree_dataclass
+    class Outside(jt.Vehicle):  # a user's class: its code is not in the digest
+        pass
+
+    with pytest.raises(AssertionError, match="computed again"):
+        stability.check_time_step(jt.Scenario(TRACK, Outside(), SETTLED), modes=modes, dt=1e-4)
 
 
 def test_bad_dynamic_input():

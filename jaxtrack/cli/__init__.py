@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import NoReturn
 
 from .model_commands import run_args, static_args, sweep_args
 from .options import NOT_CONVERGED, parse_grid, report_results
@@ -33,6 +34,9 @@ _COMMANDS = {
 }
 
 
+_DRAWN_BESIDE = ("static", "run", "sweep")
+
+
 def main(argv=None, *, background_figures: bool = False) -> int:
     """Run one command; its exit status. ``background_figures``: draw the figures in a
     worker process beside the command's own work (``console`` does, for a whole process)."""
@@ -50,14 +54,16 @@ def main(argv=None, *, background_figures: bool = False) -> int:
     from .figures import Figures
 
     try:
-        with Figures(background_figures) as args.figures:
+        # a worker only where there are figures to draw beside the command's work (fit and
+        # scan draw theirs at the end, from their results)
+        with Figures(background_figures and args.command in _DRAWN_BESIDE) as args.figures:
             return args.func(args)
     except (ValueError, FloatingPointError) as err:
         print(f"jaxtrack: error: {err}", file=sys.stderr)
         return 2
 
 
-def console() -> int:
+def console() -> NoReturn:
     """The ``jaxtrack`` program: ``main`` with its figures in a worker process, then an exit
     without the interpreter's teardown (0.2-0.7 s of releasing JAX's and XLA's objects
     one by one, measured on the paper run; every file is written and closed by then)."""

@@ -2,6 +2,6 @@
 
 from . import console
 
-# guarded: the figures' worker process (spawned) imports this module as __mp_main__
+# a program only when run as one (python -m jaxtrack.cli)
 if __name__ == "__main__":
     console()

@@ -15,6 +15,7 @@ import atexit
 import concurrent.futures
 import multiprocessing
 import os
+import threading
 
 __all__ = ["Figures"]
 
@@ -24,6 +25,15 @@ def _start_worker():
     # teardown of JAX and matplotlib (0.5-1 s, measured), as the command itself does.
     # Registered first, run last of the worker's exit handlers.
     atexit.register(os._exit, 0)
+    # a command killed outright (a signal, the kernel's OOM killer, a crash in XLA) never
+    # tells its worker, which would wait for work forever holding the command's stdout
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=lambda: (parent.join(), os._exit(1)), daemon=True).start()
+    import jax
+
+    # the worker draws: on a GPU host it must not open a second device client
+    jax.config.update("jax_platforms", "cpu")
     # the worker reads the command's float64 results, and a figure may evaluate the model
     # (the rail's deflection between nodes): float64 and the compilation cache, as the CLI
     from .runtime import enable_compilation_cache, enable_x64
@@ -43,7 +53,8 @@ class Figures:
     """Draws ``jaxtrack.plotting`` figures, in a worker process (``background``) or at once.
 
     ``draw(name, *args)`` asks for ``plotting.<name>(*args)``; ``close()`` waits for every
-    figure and raises the first error a figure met. As a context manager it closes on exit
+    figure and raises the first error a figure met (in the worker: a ``RuntimeError``
+    naming the figure). As a context manager it closes on exit
     (a worker's figures are waited for even when the command failed, so that the worker
     does not outlive it).
     """
@@ -56,7 +67,8 @@ class Figures:
             # mid-flight
             self._pool = concurrent.futures.ProcessPoolExecutor(
                 1, mp_context=multiprocessing.get_context("spawn"), initializer=_start_worker)
-            self._jobs.append(self._pool.submit(int))  # start it now, beside the command
+            # started now, so that it imports beside the command
+            self._jobs.append(("(the worker's start)", self._pool.submit(int)))
 
     def draw(self, name: str, *args):
         if self._pool is None:
@@ -67,13 +79,17 @@ class Figures:
 
         # plain numpy arrays across the pipe: the worker holds no device buffers
         args = jax.tree.map(lambda v: np.asarray(v) if isinstance(v, jax.Array) else v, args)
-        self._jobs.append(self._pool.submit(_draw, name, args))
+        self._jobs.append((name, self._pool.submit(_draw, name, args)))
 
     def close(self):
         jobs, self._jobs = self._jobs, []
         try:
-            for job in jobs:
-                job.result()
+            for name, job in jobs:
+                try:
+                    job.result()
+                except Exception as err:
+                    raise RuntimeError(f"the figure {name} failed in the figures' worker "
+                                       f"process: {type(err).__name__}: {err}") from err
         finally:
             if self._pool is not None:
                 self._pool.shutdown(wait=True)

@@ -32,12 +32,13 @@ def _cmd_static(args) -> int:
     track, settlement, _, result = static_case(args)
     summary = static_summary(result)
     (out / "static.json").write_text(json.dumps(summary, indent=2) + "\n")
-    # the family's own layers (CRTS I: x_slab_m, z_slab_mm, mortar_force_kN) beside the rest
+    # the family's own layers (CRTS I: x_slab_m, z_slab_mm, mortar_force_kN) beside the rest,
+    # in the edge's units by their names' convention (StaticResult.layers); anything else SI
     edge = {"x": ("m", 1.0), "z": ("mm", 1e3), "force": ("kN", 1e-3)}
     layers = {}
     for name, value in result.layers.items():
         kind = "force" if name.endswith("_force") else name.split("_", 1)[0]
-        unit, scale = edge[kind]
+        unit, scale = edge.get(kind, ("SI", 1.0))
         layers[f"{name}_{unit}"] = scale * np.asarray(value)
     np.savez(
         out / "static.npz",

@@ -21,9 +21,10 @@ def compilation_cache_dir() -> pathlib.Path | None:
 
     ``$JAXTRACK_CACHE_DIR`` if set (an empty value or ``off`` turns the cache
     off), else ``$XDG_CACHE_HOME/jaxtrack/xla``, else ``~/.cache/jaxtrack/xla``.
-    The cache only holds compiled programs keyed by their exact computation and
-    the JAX/XLA version, so deleting it at any time is safe: the next call
-    compiles again.
+    The cache holds compiled programs keyed by their exact computation and the
+    JAX/XLA version, and the time-step checks' results (``time-step-*.json``, keyed
+    by the model and jaxtrack's source; JAX's own size limit never removes them),
+    so deleting it at any time is safe: the next call compiles and checks again.
     """
     import os
 
