@@ -184,9 +184,9 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
     pass, as a sequence, for several; their levels are re-estimated).
     Least-squares stage: ``start`` (physical p) skips the multi-start grid;
     ``grid`` replaces the profile's default one. ``screen``: the resolution
-    preset (``jaxtrack.resolution``) the grid is evaluated at, when it is
-    coarser than the passes' own (a start only has to land in the right basin:
-    "coarse" is 2.5x cheaper and within ~2 % of "paper"); None evaluates it at
+    preset (``jaxtrack.resolution``) the grid and the ``gls_starts`` are evaluated
+    at, when it is coarser than the passes' own (a start only has to land in the
+    right basin: "coarse" is 2.5x cheaper and within ~2 % of "paper"); None evaluates at
     the passes' resolution. ``method``: ``"lm"`` (default) Levenberg-Marquardt
     on the residual, which converges in a few steps on a least-squares problem
     of a few parameters; ``"lbfgs"`` ``adam_steps`` Adam steps then L-BFGS with
@@ -205,9 +205,10 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
     Correlated noise then runs ``gls_rounds`` rounds of (estimate each pass's
     noise levels, at most ``lm_steps`` Levenberg-Marquardt steps on all passes'
     whitened residuals, stopped as above); ``converged`` is then the last
-    round's (the least-squares stage's is ``white.converged``). ``gls_starts``: a function of the least-squares optimum
-    (physical) giving other starts (k, n_params; physical) for the first GLS round: the
-    GLS objective is evaluated at them and at the optimum in one vmapped batch, and LM
+    round's (the least-squares stage's is ``white.converged``). ``gls_starts``: a
+    function of the least-squares optimum (physical) giving other starts (k, n_params;
+    physical) for the first GLS round: the GLS objective is evaluated at them and at the
+    optimum in one vmapped batch (at ``screen``), and LM
     starts from the lowest (starts outside the profile's bounds are left out). The
     least-squares and GLS objectives weigh the record differently, and where the GLS one
     has several basins (a short settlement deeper than the slab can follow) the least-
@@ -269,7 +270,8 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
         weigh = [whitener(m) for m in models]
         kappa = prior_weight(passes, [m.mean_variance for m in models])
         if k == 0 and gls_starts is not None:
-            moved = _best_start(theta, gls_starts, profile, data, key, weigh, kappa, say)
+            moved = _best_start(theta, gls_starts, profile, _screening(passes, data, screen)[0],
+                                key, weigh, kappa, say)
             if moved is not None:
                 theta, at_theta = moved, None
         lm = lm_minimise(
@@ -303,10 +305,13 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
 
 def _best_start(theta, gls_starts, profile, data, key, weigh, kappa, say):
     """The lowest of ``gls_starts``' points under the GLS objective, unconstrained, if it is
-    lower than ``theta``'s; else None. No per-start ``check_time_step`` (a static solve and
-    an eigendecomposition, 0.35 s each on a scan window: as long as the batch itself): like
-    LM's own trial points, a start the compiled run cannot take gives a non-finite
-    objective, which is never the lowest."""
+    lower than ``theta``'s; else None. ``data``: the passes as the multi-start grid sees them
+    (``_screening``): like the grid, the batch only has to pick a basin, and in a scan window
+    at the paper's resolution its 40 plain runs took 45 s, half the detection's fit (warm,
+    2 cores; a Jacobian of three columns ~4 s). No per-start ``check_time_step`` (a static
+    solve and an eigendecomposition, 0.35 s each on a scan window): like LM's own trial
+    points, a start the compiled run cannot take gives a non-finite objective, which is
+    never the lowest."""
     p = np.asarray(profile.to_physical(jnp.asarray(theta)))
     P = np.asarray(gls_starts(p), float).reshape(-1, profile.n_params)
     Theta = [np.asarray(theta)]
