@@ -119,7 +119,11 @@ def unsupported_length(static_result, window=None, width=None):
     """
     g = static_result.z_base - static_result.settlement
     free = (g <= 0).astype(g.dtype) if width is None else jax.nn.sigmoid(-g / width)
+    x = static_result.x_base
     if window is not None:
-        x = static_result.x_base
         free = jnp.where((x >= window[0]) & (x <= window[1]), free, 0.0)
-    return static_result.track.grid_spacing * jnp.sum(free)
+    # half the distance to each neighbour; an end node its one spacing (on a uniform grid,
+    # every node one spacing), whatever the family's node layout
+    dx = jnp.diff(x)
+    tributary = jnp.concatenate([dx[:1], 0.5 * (dx[1:] + dx[:-1]), dx[-1:]])
+    return jnp.sum(tributary * free)

@@ -169,7 +169,7 @@ def sweep(
     if default_track:
         track = _room_for_the_fastest(track, vehicle, x0=x0, speed=float(speeds.max()),
                                       dt=dt, duration=duration)
-    modes = ModeCounts.for_track(track) if modes is None else modes
+    modes = track.default_modes() if modes is None else modes
     # every section on the track, every run on the track, dt stable: checked once, in
     # plain mode, on the extreme cases (the vmapped cases are traced and skip it)
     check_on_track(longest, track)

@@ -150,3 +150,25 @@ def test_the_periodic_layout_goes_through_the_interface():
     wrapped, x0_w, centre_w = layout_for(train, 12.0, base=Wrapped(jt.Track()))
     assert isinstance(wrapped, Wrapped) and (x0_w, centre_w) == (x0, centre)
     assert wrapped.inner == plain and plain.n_periods > jt.Track().n_periods
+
+
+def test_experiment_and_sweep_take_the_family_s_own_default_modes():
+    """Without ``modes``, ``Experiment.from_record`` and ``sweep`` ask the family for its
+    default mode counts (a family's counts class may not be CRTS I's): a family whose
+    ``default_modes`` says so is asked."""
+
+    class Asked(Exception):
+        pass
+
+    @pytree_dataclass
+    class OwnModes(Wrapped):
+        def default_modes(self):
+            raise Asked
+
+    family = OwnModes(jt.Track())
+    t = np.arange(200) / 500.0
+    record = jt.Record(time=t, acc=0.01 * np.sin(40.0 * t), position=30.0 + 83.3 * t)
+    with pytest.raises(Asked):
+        jt.Experiment.from_record(record, track=family)
+    with pytest.raises(Asked):
+        jt.sweep([0.005], [10.0], track=family, progress=None)

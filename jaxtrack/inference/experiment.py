@@ -122,7 +122,7 @@ class Experiment:
             band = (lo, hi)
         record.check_no_gaps()
         exp = cls(record=record, speed=float(speed), x0=float(x0), track=track,
-                  vehicle=vehicle, modes=ModeCounts.for_track(track) if modes is None else modes,
+                  vehicle=vehicle, modes=track.default_modes() if modes is None else modes,
                   dt=float(dt), contact=SmoothContact() if contact is None else contact,
                   sensor_offset=float(sensor_offset), sensor_car=int(sensor_car), band=band,
                   irregularity=irregularity,
