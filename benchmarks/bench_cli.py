@@ -24,6 +24,7 @@ the peak RSS of the child processes; then ``jaxtrack --help`` as a whole process
 """
 
 import argparse
+import math
 import os
 import resource
 import shutil
@@ -102,13 +103,14 @@ def main():
                 base_helps.append(help_seconds(package))
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    best_off, best_warm = min(off), min(warm)
+    best_warm = min(warm)
     print(f"jaxtrack {args.command} as a whole process (best of {args.repeat}):")
-    print(f"  cache off  {best_off:6.1f} s   (all calls: {', '.join(f'{v:.1f}' for v in off)})")
+    if off:  # --off 0 leaves them out
+        print(f"  cache off  {min(off):6.1f} s   (all calls: {', '.join(f'{v:.1f}' for v in off)})")
     print(f"  cold cache {cold:6.1f} s   (compiles and stores {n} programs, {size / 2**20:.1f} MiB)")
     print(f"  warm cache {best_warm:6.2f} s   median {statistics.median(warm):.2f} s   (all calls: "
           f"{', '.join(f'{v:.2f}' for v in warm)})")
-    print(f"  warm / off = {best_warm / best_off:.2f}; peak RSS of a call "
+    print(f"  warm / off = {best_warm / min(off) if off else math.nan:.2f}; peak RSS of a call "
           f"{resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024:.0f} MiB")
     if args.baseline is not None:
         print(f"baseline {args.baseline}: cold {base_cold:.1f} s, warm {min(base_warm):.2f} s, "
