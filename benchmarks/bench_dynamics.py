@@ -100,7 +100,7 @@ def measure(numpy_steps):
     tm = m.tm
     P = {k: np.asarray(getattr(tm, k)) for k in ("rail_modes", "Xs", "w2_r", "w2_s", "w2_b",
                                                    "grav_r", "grav_s", "grav_b")}
-    P["base_modes"] = np.asarray(tm.subgrade_shapes).T
+    P["base_modes"] = np.asarray(tm.contact_shapes).T
     P.update(z0=np.asarray(m.z0), offsets=np.asarray(m.offsets))
     k1, c1 = float(track.fastener_stiffness), float(track.fastener_damping)
     k2, c2 = float(track.mortar_stiffness), float(track.mortar_damping)

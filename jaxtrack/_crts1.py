@@ -17,21 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._xla import as_slice
+from .contact import StaticOperators
 from .influence import chord_flexibility, simply_supported_point, simply_supported_uniform
 from .modal import MirroredSines, free_free_roots, free_free_shapes, sine_shapes, sine_shift
-
-
-class StaticOperators(NamedTuple):
-    """The base-node equation ``(S0 + k3 W diag(H)) Z_b = c0 + k3 W (H Z_0 - r)``.
-
-    ``W`` (M, M) is the subgrade nodes' flexibility, ``back(Z_b)`` the layers
-    above them.
-    """
-
-    S0: jnp.ndarray
-    c0: jnp.ndarray
-    W: jnp.ndarray
-    back: object
 
 
 def static_operators(track, load_x, load_p) -> StaticOperators:
@@ -101,7 +89,7 @@ def static_operators(track, load_x, load_p) -> StaticOperators:
         upper = y - X @ z_b
         return upper[:N], upper[N:N + S].reshape(n, n2), upper[N + S:]
 
-    return StaticOperators(S0, c0, W3, back)
+    return StaticOperators(S0, c0, W3, track.subgrade_stiffness, back)
 
 
 def static_fields(track, contact, ops, z_b, z0, line, load_x, load_p) -> dict:
@@ -278,15 +266,23 @@ class ModalTrack:
         """Where the rail's modes sit in the track state (``rail_shapes_at`` multiplies them)."""
         return slice(0, self.nr)
 
+    # the tensionless springs (the subgrade's): the modes they act on, their compression
+    # coordinates' shapes in those modes (less the offsets ``z0`` of ``forces``) and their
+    # stiffness, for the initial state's contact iteration
     @property
-    def subgrade(self) -> slice:
-        """Where the subgrade-carrying layer's modes sit in the track state."""
+    def contact_modes(self) -> slice:
+        """Where the modes the tensionless springs act on sit in the track state (the base's)."""
         return slice(self.nr + self.n * self.ns, self.n_track)
 
     @property
-    def subgrade_shapes(self):
-        """(M, modes of ``subgrade``) the subgrade layer's modes at the subgrade nodes."""
+    def contact_shapes(self):
+        """(M, modes of ``contact_modes``) the base's modes at the subgrade nodes."""
         return jnp.asarray(self._lay.base.dense().T) * self._base_norm
+
+    @property
+    def contact_stiffness(self):
+        """N/m, each subgrade spring's (one for all)."""
+        return self.track.subgrade_stiffness
 
     @property
     def rail_modes(self):
@@ -339,7 +335,8 @@ class ModalTrack:
               + t.subgrade_damping * contact.engagement(gap) * zb[1])
         return TrackForces(zr[0], f1, f2, f3)
 
-    def without_subgrade(self, forces: TrackForces) -> TrackForces:
+    def without_contact(self, forces: TrackForces) -> TrackForces:
+        """``forces`` less the tensionless springs' (the subgrade's)."""
         return forces._replace(subgrade=jnp.zeros_like(forces.subgrade))
 
     def accelerations(self, X, forces: TrackForces, wheel_shapes, wheel_forces):

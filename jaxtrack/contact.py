@@ -1,4 +1,6 @@
-"""Tensionless contact laws for the track-subgrade interface (paper Eqs. 7, 12).
+"""Tensionless springs: their contact laws (paper Eqs. 7, 12) and the static stage's
+system condensed onto them (``StaticOperators``, what a track family hands the contact
+iteration).
 
 A law maps the compression ``g = Z_b - Z_0`` (m, positive when the base presses
 into the settled subgrade) to the spring's engagement. Each law also gives its
@@ -13,6 +15,8 @@ point and its implicit derivative use:
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -21,7 +25,7 @@ from ._pytree import check_positive, pytree_dataclass
 from ._types import ArrayLike
 
 __all__ = ["Bilateral", "BilateralShare", "ContactLaw", "ExactContact", "SmoothContact",
-           "DEFAULT_SMOOTH_WIDTH", "contact_law"]
+           "DEFAULT_SMOOTH_WIDTH", "StaticOperators", "contact_law"]
 
 # 1 um: 60x smaller than the 0.06 mm far-field subgrade compression under the
 # track's weight, so the smooth law's force at zero gap (k3 * width * ln 2 =
@@ -124,3 +128,22 @@ class Bilateral:
 # a subgrade contact law: ``ExactContact`` or ``SmoothContact``, or one of the
 # perfect-contact comparison's (``Scenario.perfect_contact``, ``with_perfect_contact``)
 ContactLaw = ExactContact | SmoothContact | Bilateral | BilateralShare
+
+
+class StaticOperators(NamedTuple):
+    """A family's static stage condensed onto its tensionless springs: with ``u`` (Mc,)
+    each spring's compression coordinate and ``d`` its offset (``contact_offsets``), the
+    springs' forces ``k (H (u - d) + r)`` (the contact law linearised about the
+    current state, ``H`` its engagement) close ``(S0 + W diag(k H)) u = c0 + W diag(k) (H d - r)``.
+
+    ``W`` (Mc, Mc) is the springs' flexibility (how a unit force in spring j moves
+    ``u_i``), ``stiffness`` (N/m) each spring's or one for all, ``back(u)`` the layers
+    above them. CRTS I: the subgrade springs at the base nodes, ``u`` the base's
+    deflection there, ``d`` the settled subgrade.
+    """
+
+    S0: jnp.ndarray
+    c0: jnp.ndarray
+    W: jnp.ndarray
+    stiffness: jnp.ndarray
+    back: object

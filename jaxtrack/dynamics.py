@@ -378,8 +378,7 @@ class Model:
         self.geo = track.geometry
         self.tm = track.modal(modes)
         self.line = track.end_line(settlement)
-        x_base = jnp.asarray(self.geo.x_base)
-        self.z0 = settlement(x_base) - self.line(x_base)
+        self.z0 = track.contact_offsets(settlement, self.line)
         self.offsets = vehicle.wheel_offsets()
         self.wheel_dofs = as_slice(np.asarray(vehicle.wheel_dofs))
         self.body_rows = np.concatenate([vehicle.carbody_dofs, vehicle.pitch_dofs,
@@ -442,9 +441,9 @@ class Model:
         return jnp.concatenate([A_track, A_veh]), out
 
     def fields(self, X, V, n):
-        zr, f1, _, f3 = self.tm.forces(self.split(X)[0], self.split(V)[0], self.z0, self.contact)
-        return {"rail": zr + self.line(jnp.asarray(self.geo.x_rail)), "fastener": f1,
-                "subgrade": f3}
+        forces = self.tm.forces(self.split(X)[0], self.split(V)[0], self.z0, self.contact)
+        return {"rail": forces.rail + self.line(jnp.asarray(self.geo.x_rail)),
+                "fastener": forces.fastener, "subgrade": forces.subgrade}
 
     # --- initial state: static equilibrium of this modal model under the vehicle
     def initial_state(self, condensed=False):
@@ -458,7 +457,7 @@ class Model:
         # simulate() has checked the parameters already
         flex = solve_static(self.track, self.settlement, contact=self.contact, rail_loads_x=xw,
                             rail_loads=p0, throw=False)
-        g_start = jax.lax.stop_gradient(flex.z_base - flex.settlement)
+        g_start = jax.lax.stop_gradient(flex.compression)
         q, result = self._modal_static(shapes, p0, g_start)
         return self._with_vehicle(q, xw, p0, shapes), result
 
@@ -472,48 +471,50 @@ class Model:
         """The modal track settled under its own weight, no vehicle on it (stage 1 in this
         model's modes): ``(q, RESULTS code)``. A line run's reference state (``jaxtrack.line``)."""
         flex = solve_static(self.track, self.settlement, contact=self.contact, throw=False)
-        g_start = jax.lax.stop_gradient(flex.z_base - flex.settlement)
+        g_start = jax.lax.stop_gradient(flex.compression)
         xw = self.wheel_x(0)
         return self._modal_static(self.tm.rail_shapes_at(xw), jnp.zeros_like(xw), g_start)
 
-    def _without_subgrade(self, wheel_shapes, p0):
-        """``(K, rhs0)``: the modal track's equations at rest without the subgrade springs,
-        K q = rhs0 (the rest is affine in q: gravity, wheel loads, fasteners, mortar)."""
+    def _without_contact(self, wheel_shapes, p0):
+        """``(K, rhs0)``: the modal track's equations at rest without its tensionless springs,
+        K q = rhs0 (the rest is affine in q: gravity, wheel loads, the other springs)."""
         tm, zero = self.tm, jnp.zeros(self.n_track)
 
         def linear_part(q):
-            forces = tm.without_subgrade(tm.forces(q, zero, self.z0, self.contact))
+            forces = tm.without_contact(tm.forces(q, zero, self.z0, self.contact))
             return tm.accelerations(q, forces, wheel_shapes, p0)
 
         return -jax.jacfwd(linear_part)(zero), linear_part(zero)
 
     def _modal_static(self, wheel_shapes, p0, g_start, max_iter=50):
-        """Solve K q + Phi_b^T F3(q) = gravity + wheel loads on the modal track (V = 0).
+        """Solve K q + Phi^T F(q) = gravity + wheel loads on the modal track (V = 0), F the
+        tensionless springs' forces, Phi their compression coordinates' modal shapes.
 
         Returns the modal track state and the ``RESULTS`` code of the contact iteration.
         """
         tm = self.tm
-        K, rhs0 = self._without_subgrade(wheel_shapes, p0)
-        sub = tm.subgrade
+        K, rhs0 = self._without_contact(wheel_shapes, p0)
+        sub = tm.contact_modes
+        block = (sub, sub) if isinstance(sub, slice) else np.ix_(sub, sub)
 
         def step(g, params):
-            K, rhs0, Phi_b, z0, k3, contact = params
+            K, rhs0, Phi, z0, k, contact = params
             h, r = contact.linearise(g)
-            A = K.at[sub, sub].add(k3 * (Phi_b.T * h[None, :]) @ Phi_b)
-            b = rhs0.at[sub].add(k3 * Phi_b.T @ (h * z0 - r))
+            # k (springs,) or one for all: it scales the columns of Phi^T
+            A = K.at[block].add(k * (Phi.T * h[None, :]) @ Phi)
+            b = rhs0.at[sub].add(k * Phi.T @ (h * z0 - r))
             q = jnp.linalg.solve(A, b)
-            return Phi_b @ q[sub] - z0, q
+            return Phi @ q[sub] - z0, q
 
         def close(new, old):
             return jnp.max(jnp.abs(new - old)) <= 1e-12 + 1e-9 * jnp.max(jnp.abs(new))
 
-        params = (K, rhs0, tm.subgrade_shapes, self.z0, self.track.subgrade_stiffness,
-                  self.contact)
+        params = (K, rhs0, tm.contact_shapes, self.z0, tm.contact_stiffness, self.contact)
         sol = fixed_point(step, g_start, params, close=close, max_iter=max_iter)
         return sol.aux, sol.result
 
     def _modal_static_condensed(self, wheel_shapes, p0, max_iter=50):
-        """``_modal_static`` condensed onto the subgrade layer's modes, from full contact (as
+        """``_modal_static`` condensed onto the tensionless springs' modes, from full contact (as
         the flexibility method, paper Sec. 3.1.4, step i), without the flexibility solve.
 
         The same state to round-off (4e-14 relative on six settled cases) in a third of
@@ -525,13 +526,13 @@ class Model:
         Returns the modal track state and the ``RESULTS`` code of the contact iteration.
         """
         tm = self.tm
-        K, rhs0 = self._without_subgrade(wheel_shapes, p0)
-        # The subgrade springs, which the contact iteration changes, act on the subgrade
-        # layer's modes alone: the other modes are eliminated once (their block solved for
-        # the coupling and the load), and each iteration solves the subgrade layer's Schur
-        # complement, 120 modes for the paper's model instead of 600.
+        K, rhs0 = self._without_contact(wheel_shapes, p0)
+        # The tensionless springs, which the contact iteration changes, act on a few modes
+        # alone (CRTS I: the base's): the other modes are eliminated once (their block
+        # solved for the coupling and the load), and each iteration solves those modes'
+        # Schur complement, 120 modes for the paper's model instead of 600.
         every = np.arange(self.n_track)
-        sub = every[tm.subgrade]
+        sub = every[tm.contact_modes]
         rest = np.setdiff1d(every, sub)
         X = jnp.linalg.solve(K[np.ix_(rest, rest)], jnp.concatenate(
             [K[np.ix_(rest, sub)], rhs0[rest, None]], axis=1))
@@ -539,19 +540,19 @@ class Model:
         rhs_sub = rhs0[sub] - K[np.ix_(sub, rest)] @ X[:, -1]
 
         def step(g, params):
-            K_sub, rhs_sub, X, Phi_b, z0, k3, contact = params
+            K_sub, rhs_sub, X, Phi, z0, k, contact = params
             h, r = contact.linearise(g)
-            q_sub = jnp.linalg.solve(K_sub + k3 * (Phi_b.T * h[None, :]) @ Phi_b,
-                                     rhs_sub + k3 * Phi_b.T @ (h * z0 - r))
+            q_sub = jnp.linalg.solve(K_sub + k * (Phi.T * h[None, :]) @ Phi,
+                                     rhs_sub + k * Phi.T @ (h * z0 - r))
             q = jnp.zeros(self.n_track).at[sub].set(q_sub).at[rest].set(
                 X[:, -1] - X[:, :-1] @ q_sub)
-            return Phi_b @ q_sub - z0, q
+            return Phi @ q_sub - z0, q
 
         def close(new, old):
             return jnp.max(jnp.abs(new - old)) <= 1e-12 + 1e-9 * jnp.max(jnp.abs(new))
 
-        params = (K_sub, rhs_sub, X, tm.subgrade_shapes, self.z0,
-                  self.track.subgrade_stiffness, self.contact)
+        params = (K_sub, rhs_sub, X, tm.contact_shapes, self.z0, tm.contact_stiffness,
+                  self.contact)
         # a gap of 1 m everywhere: far on the compressed side, every node in contact
         sol = fixed_point(step, jnp.ones_like(self.z0), params, close=close,
                           max_iter=max_iter)

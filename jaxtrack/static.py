@@ -15,9 +15,10 @@ implicit), and everything above the base is condensed onto the base nodes
 once, so that each contact iteration solves an M x M system only.
 
 The condensation and the read-outs belong to the track family
-(``AbstractTrack.static_operators`` / ``static_fields``; CRTS I in
-``jaxtrack._crts1``); this module is the contact iteration on the subgrade
-nodes, the same for every family.
+(``AbstractTrack.static_operators`` / ``static_fields``, and which of its springs are
+tensionless: ``contact_offsets``, ``StaticOperators.stiffness``; CRTS I in
+``jaxtrack._crts1``, its subgrade springs); this module is the contact iteration on
+those springs, the same for every family.
 
 Differentiation: implicit, through ``jaxtrack.fixed_point`` (the loop on
 stop-gradient values, then one live Newton step at the converged state), so
@@ -66,6 +67,9 @@ class StaticResult:
     """Void between base and settled subgrade, max(Z_0 - Z_b, 0), m."""
     contact: Float[Array, " M"]
     """Engagement H in [0, 1] (exactly 0/1 for ExactContact)."""
+    compression: Float[Array, " Mc"]
+    """m, each tensionless spring's compression coordinate less its offset (negative: open,
+    a void); CRTS I: ``z_base - settlement`` at the subgrade nodes."""
     fastener_force: Float[Array, " N"]
     """N, each fastener's force (compression +; negative: rail pulled up)."""
     subgrade_force: Float[Array, " M"]
@@ -154,33 +158,33 @@ def solve_static(
 
 @functools.partial(jax.jit, static_argnames=("max_iter",))
 def _solve(track, settlement, contact, load_x, load_p, ok, max_iter, tol):
-    geo = track.geometry
-    x_base = jnp.asarray(geo.x_base)
     # Solve relative to the line through the settled track ends, where the
     # rail and base supports sit: subtracting this rigid motion keeps it out
     # of the round-off (~1e-8 of the solved displacements).
     line = track.end_line(settlement)
-    z0 = settlement(x_base) - line(x_base)
-    k3 = track.subgrade_stiffness
+    d = track.contact_offsets(settlement, line)
     ops = track.static_operators(load_x, load_p)
 
-    def step(z_b, params):
-        S0, c0, W3, k3, z0, contact = params  # W3: the subgrade nodes' flexibility
-        h, r = contact.linearise(z_b - z0)
-        A = S0 + k3 * W3 * h[None, :]
-        return jnp.linalg.solve(A, c0 + k3 * (W3 @ (h * z0 - r))), None
+    def step(u, params):
+        S0, c0, W, k, d, contact = params  # W: the tensionless springs' flexibility
+        h, r = contact.linearise(u - d)
+        A = S0 + k * W * h[None, :]  # k (Mc,) or one for all: it scales W's columns
+        # one stiffness for all: the product in the order the paper's model always took,
+        # which its ill-conditioned flexibility system (~1e8) would turn into 1e-9 changes
+        load = k * (W @ (h * d - r)) if jnp.ndim(k) == 0 else W @ (k * (h * d - r))
+        return jnp.linalg.solve(A, c0 + load), None
 
     # full contact to begin with (paper Sec. 3.1.4, step i): a state far on the compressed
     # side; the exact law's contact set can alternate between two states, which ends the loop
-    sol = fixed_point(step, z0 + 1.0, (ops.S0, ops.c0, ops.W, k3, z0, contact),
+    sol = fixed_point(step, d + 1.0, (ops.S0, ops.c0, ops.W, ops.stiffness, d, contact),
                       close=lambda a, b: jnp.max(jnp.abs(a - b)) <= tol, max_iter=max_iter,
                       detect_cycles=True)
-    z_b, iterations = sol.x, sol.iterations
+    u, iterations = sol.x, sol.iterations
     result = jnp.where(ok, sol.result, RESULTS.invalid_input)
     converged = result == RESULTS.successful
     cycling = sol.result == RESULTS.cycling
     return StaticResult(
-        **track.static_fields(contact, ops, z_b, z0, line, load_x, load_p),
+        **track.static_fields(contact, ops, u, d, line, load_x, load_p), compression=u - d,
         rail_loads_x=load_x, rail_loads=load_p, iterations=iterations, converged=converged,
         cycling=cycling, result=result, track=track, settlement_profile=settlement,
         max_iter=max_iter)

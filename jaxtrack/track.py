@@ -25,7 +25,7 @@ from ._types import ArrayLike, Profile
 from .modal import ModeCounts
 
 if TYPE_CHECKING:
-    from .contact import ContactLaw
+    from .contact import ContactLaw, StaticOperators
     from .static import StaticResult
 
 __all__ = ["AbstractTrack", "Track", "Geometry", "TrackGeometry", "ASSUMED", "TRACKS", "track_preset"]
@@ -80,13 +80,16 @@ class TrackGeometry(NamedTuple):
 class AbstractTrack(abc.ABC):
     """What the static and dynamic stages need of a track family (SI, z down).
 
-    A family has a rail on top and a bottom layer on the tensionless Winkler
-    subgrade (``subgrade_stiffness``, ``subgrade_damping`` per spring, at
+    A family has a rail on top and a bottom layer on the Winkler subgrade (at
     ``geometry.x_base``); both are simply supported at ``x_start``/``x_end``,
     where the settlement's end line (``end_line``) sits. Between them, anything.
+    Which of its springs are tensionless is the family's: the contact iteration of
+    both stages runs over the springs that ``contact_offsets``,
+    ``StaticOperators.stiffness`` and the modal track's ``contact_*`` name (CRTS I: the
+    subgrade's; a ballasted track also its sleepers' on the ballast).
 
-    * static stage: ``static_operators`` condenses everything above the
-      subgrade onto its nodes; ``static_fields`` unpacks a solution into the
+    * static stage: ``static_operators`` condenses everything else onto the
+      tensionless springs; ``static_fields`` unpacks a solution into the
       ``StaticResult`` layer fields; ``rail_deflection_at``,
       ``base_deflection_at`` read the solution off anywhere;
     * dynamic stage: ``modal(modes)`` is the track in modal coordinates
@@ -103,8 +106,6 @@ class AbstractTrack(abc.ABC):
 
     x_start: float  # m
     g: float
-    subgrade_stiffness: float
-    subgrade_damping: float
 
     @property
     @abc.abstractmethod
@@ -119,17 +120,24 @@ class AbstractTrack(abc.ABC):
         return self.x_end - self.x_start
 
     @abc.abstractmethod
-    def static_operators(self, load_x: Float[Array, " P"],
-                         load_p: Float[Array, " P"]) -> _crts1.StaticOperators:
-        """``_crts1.StaticOperators`` for rail point loads ``load_p`` (N) at ``load_x`` (m)."""
+    def contact_offsets(self, settlement: Profile,
+                        line: Callable[[ArrayLike], Array]) -> Float[Array, " Mc"]:
+        """(Mc,) m, each tensionless spring's offset relative to ``line``: the compression
+        coordinate at which it just touches (CRTS I: the settled subgrade under each base
+        node; a spring between two track layers: 0, or a void it was built with)."""
 
     @abc.abstractmethod
-    def static_fields(self, contact: ContactLaw, ops: _crts1.StaticOperators,
-                      z_b: Float[Array, " M"], z0: Float[Array, " M"],
+    def static_operators(self, load_x: Float[Array, " P"],
+                         load_p: Float[Array, " P"]) -> StaticOperators:
+        """``contact.StaticOperators`` for rail point loads ``load_p`` (N) at ``load_x`` (m)."""
+
+    @abc.abstractmethod
+    def static_fields(self, contact: ContactLaw, ops: StaticOperators,
+                      u: Float[Array, " Mc"], d: Float[Array, " Mc"],
                       line: Callable[[ArrayLike], Array], load_x: Float[Array, " P"],
                       load_p: Float[Array, " P"]) -> dict[str, Array]:
-        """``StaticResult`` layer fields from the subgrade-node solution ``z_b`` (m,
-        relative to ``line``) over the settlement ``z0`` (same frame)."""
+        """``StaticResult`` layer fields from the tensionless springs' solution ``u`` (m,
+        relative to ``line``) and their offsets ``d`` (``contact_offsets``)."""
 
     @abc.abstractmethod
     def rail_deflection_at(self, result: StaticResult,
@@ -365,15 +373,22 @@ class Track(AbstractTrack):
                 self.mortar_per_slab, float(self.grid_spacing))
 
     # --- the family interface (implemented in jaxtrack._crts1)
+    def contact_offsets(self, settlement: Profile,
+                        line: Callable[[ArrayLike], Array]) -> Float[Array, " M"]:
+        """The subgrade springs are the tensionless ones: the settled subgrade under each
+        base node."""
+        x_base = jnp.asarray(self.geometry.x_base)
+        return settlement(x_base) - line(x_base)
+
     def static_operators(self, load_x: Float[Array, " P"],
-                         load_p: Float[Array, " P"]) -> _crts1.StaticOperators:
+                         load_p: Float[Array, " P"]) -> StaticOperators:
         return _crts1.static_operators(self, load_x, load_p)
 
-    def static_fields(self, contact: ContactLaw, ops: _crts1.StaticOperators,
-                      z_b: Float[Array, " M"], z0: Float[Array, " M"],
+    def static_fields(self, contact: ContactLaw, ops: StaticOperators,
+                      u: Float[Array, " M"], d: Float[Array, " M"],
                       line: Callable[[ArrayLike], Array], load_x: Float[Array, " P"],
                       load_p: Float[Array, " P"]) -> dict[str, Array]:
-        return _crts1.static_fields(self, contact, ops, z_b, z0, line, load_x, load_p)
+        return _crts1.static_fields(self, contact, ops, u, d, line, load_x, load_p)
 
     def rail_deflection_at(self, result: StaticResult,
                            x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:

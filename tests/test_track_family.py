@@ -1,12 +1,13 @@
 """The track-family interface: the static and dynamic stages ask a track for nothing else."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxtrack as jt
 from jaxtrack import _crts1
-from jaxtrack._pytree import pytree_dataclass
+from jaxtrack._pytree import pytree_dataclass, static
 from jaxtrack.track import AbstractTrack
 
 SETTLED = jt.CosineSettlement(0.010, 10.0, 70.0)
@@ -23,8 +24,9 @@ class Wrapped(AbstractTrack):
     x_end = property(lambda self: self.inner.x_end)
     geometry = property(lambda self: self.inner.geometry)
     g = property(lambda self: self.inner.g)
-    subgrade_stiffness = property(lambda self: self.inner.subgrade_stiffness)
-    subgrade_damping = property(lambda self: self.inner.subgrade_damping)
+
+    def contact_offsets(self, settlement, line):
+        return self.inner.contact_offsets(settlement, line)
 
     def static_operators(self, load_x, load_p):
         return self.inner.static_operators(load_x, load_p)
@@ -172,3 +174,67 @@ def test_experiment_and_sweep_take_the_family_s_own_default_modes():
         jt.Experiment.from_record(record, track=family)
     with pytest.raises(Asked):
         jt.sweep([0.005], [10.0], track=family, progress=None)
+
+
+@pytree_dataclass
+class SteppedSubgrade(jt.Track):
+    """CRTS I over a subgrade whose modulus steps up at ``step_x`` (a cut-fill boundary):
+    its tensionless springs each with their own stiffness, a vector where CRTS I has one."""
+
+    stiff_modulus: float = 5.7e8
+    """Pa/m, the subgrade's modulus from ``step_x`` on (3x Table 2's)."""
+    step_x: float = static(77.5)
+
+    @property
+    def subgrade_stiffness(self):
+        x = jnp.asarray(self.geometry.x_base)
+        modulus = jnp.where(x < self.step_x, self.subgrade_modulus, self.stiff_modulus)
+        return modulus * self.base_half_width * self.grid_spacing
+
+
+def test_tensionless_springs_each_with_their_own_stiffness():
+    """The contact iteration of both stages takes the family's springs as it declares them:
+    on a subgrade three times stiffer past 77.5 m, level, the base sinks under the track's
+    weight by weight / (modulus x width) on each side (a uniformly loaded beam on an elastic
+    foundation, averaged over whole slab periods, away from the step and the ends), the
+    support forces balance the weight, and the modal track at rest carries the flexibility
+    solution's subgrade forces. With the step at the far end the stages give CRTS I's
+    results, to round-off."""
+    from jaxtrack.dynamics import DEFAULT_DT, Model
+
+    track = SteppedSubgrade()
+    r = jt.solve_static(track)
+    x, z = np.asarray(r.x_base), np.asarray(r.z_base)
+    per = int(round(track.slab_period / track.grid_spacing))
+    w = float(track.weight_per_length)
+    for lo, modulus in ((22.5, track.subgrade_modulus), (92.5, track.stiff_modulus)):
+        first = int(np.searchsorted(x, lo))
+        block = z[first:first + 8 * per]
+        assert block.mean() == pytest.approx(w / (modulus * track.base_half_width), rel=1e-6)
+    support = float(np.sum(r.subgrade_force) + np.sum(r.end_reactions))
+    assert support == pytest.approx(w * track.length, rel=1e-11)
+    assert np.all(np.asarray(r.compression) > 0)  # level: in contact everywhere
+
+    @jax.jit
+    def at_rest(scenario):
+        model = Model(scenario, MODES, DEFAULT_DT)
+        q, code = model.track_at_rest()
+        return model.tm.forces(q, jnp.zeros_like(q), model.z0, scenario.contact).subgrade, code
+
+    f3, code = at_rest(jt.Scenario(track, jt.Vehicle(), None, x0=60.0))
+    assert int(code) == 0
+    f3 = np.asarray(f3)
+    ref = np.asarray(r.subgrade_force)
+    for lo in (22.5, 92.5):  # per slab period: the modes' ripple at the step averages out
+        first = int(np.searchsorted(x, lo))
+        np.testing.assert_allclose(f3[first:first + 8 * per].reshape(8, per).mean(1),
+                                   ref[first:first + 8 * per].reshape(8, per).mean(1), rtol=0.005)
+
+    # to the flexibility system's round-off (1e-16 in a product, 1e-8 in the result: its
+    # condition number is ~1e8)
+    same = jt.solve_static(SteppedSubgrade(step_x=1e3), SETTLED)
+    crts1 = jt.solve_static(jt.Track(), SETTLED)
+    for name in ("z_rail", "z_base", "subgrade_force", "compression"):
+        ref = np.asarray(getattr(crts1, name))
+        np.testing.assert_allclose(np.asarray(getattr(same, name)), ref, rtol=0,
+                                   atol=1e-7 * float(np.max(np.abs(ref))), err_msg=name)
