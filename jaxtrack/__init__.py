@@ -30,6 +30,8 @@ _MODULES = {
     "simulate_line": "line",
     "synthesize_line": "line",
     "ModeCounts": "modal",
+    "Motion": "motion",
+    "smooth_motion": "motion",
     "NoiseModel": "inference.noise",
     "CosineProfile": "inference.profiles",
     "FreeProfile": "inference.profiles",
@@ -76,6 +78,7 @@ if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
     from .irregularity import Irregularity, IrregularitySum, sample_irregularity
     from .line import LineResult, simulate_line, synthesize_line
     from .modal import ModeCounts
+    from .motion import Motion, smooth_motion
     from .record import Record, read_record, write_record
     from .scenario import Scenario
     from .settlement import (
@@ -127,9 +130,11 @@ __all__ = [
     "Experiment",
     "FitResult",
     "FreeProfile",
+    "Motion",
     "Record",
     "fit",
     "read_record",
+    "smooth_motion",
     "synthesize",
     "write_record",
     "LineResult",

@@ -18,6 +18,7 @@ import numpy as np
 from jaxtyping import Float
 
 from ._types import PathLike, RealArrayLike
+from .motion import Motion, smooth_motion
 
 __all__ = ["Record", "read_record", "read_trajectory", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
            "MAX_POSITION_DEVIATION", "MAX_STEP_RATIO"]
@@ -31,10 +32,11 @@ MIN_SAMPLES = 20
 # Accelerometers sample at a fixed rate (jitter of a few per cent at most): a time
 # step more than 3 times the median one means samples are missing.
 MAX_STEP_RATIO = 3.0
-# The model follows the record's positions smoothed by a cubic in time (constant
-# jerk: braking or accelerating that changes within the record); a position further
-# than this (m) from the smoothed motion is a jump (an odometer reset, a missed
-# pulse) and is refused with its row rather than silently smoothed over.
+# A fit's model follows a cubic in time (constant jerk) through the record's smoothed
+# motion (``motion``); where the two part by more than this (m), a fifth of a slab, the
+# speed changes more than the model's motion follows and the record is refused (cut it
+# shorter). A position with no stated error that lies this far from the smoothed motion
+# is refused as a jump too.
 MAX_POSITION_DEVIATION = 0.5
 
 
@@ -47,12 +49,68 @@ class Record:
     acc: Float[np.ndarray, " n"]
     """m/s^2, car-body vertical acceleration, z down (the dynamic part)."""
     position: Float[np.ndarray, " n"] | None = None
-    """m, the leading wheelset along the line."""
+    """m, the leading wheelset along the line, as measured."""
     source: str = "record"
     """For error messages: the file name."""
+    position_error: float | None = None
+    """m, the positions' standard error, if stated (GNSS, odometer); None: estimated from
+    how far they scatter about the smoothed motion, and a position more than
+    ``MAX_POSITION_DEVIATION`` from it refused."""
+    motion: Motion | None = dataclasses.field(default=None, compare=False)
+    """The smoothed motion of the whole record this one is part of (``with_motion``), if
+    known: a window of a scanned line follows its line's motion, not one of its own."""
 
     def __post_init__(self):
         _check_series(self.time, self.acc, self.position, self.source)
+        if self.position_error is not None and not (
+                math.isfinite(self.position_error) and self.position_error > 0.0):
+            raise ValueError(f"{self.source}: position_error must lie in (0, inf) m; got "
+                             f"{self.position_error!r}")
+
+    def smoothed_motion(self) -> Motion:
+        """The leading wheelset's motion smoothed over the whole record (``jaxtrack.motion``):
+        ``motion`` if this record has one, else fitted to ``position`` with
+        ``position_error``."""
+        if self.motion is not None:
+            return self.motion
+        if self.position is None:
+            raise ValueError(f"{self.source} has no position_m column")
+        return smooth_motion(self.time, self.position, error=self.position_error,
+                             source=self.source, unstated_limit=MAX_POSITION_DEVIATION)
+
+    def with_motion(self) -> Record:
+        """This record holding its smoothed motion, which its windows then share."""
+        return dataclasses.replace(self, motion=self.smoothed_motion())
+
+    def in_chainage(self, offset: float = 0.0, scale: float = 1.0) -> Record:
+        """This record with its positions ``offset + scale * position_m`` (m): an odometer's
+        distance from the start as the line's chainage (its kilometre posts), ``scale``
+        correcting the odometer's calibration (speeds scale with it)."""
+        if not math.isfinite(offset):
+            raise ValueError(f"the chainage offset must be finite (m); got {offset!r}")
+        if not (math.isfinite(scale) and scale > 0.0):
+            raise ValueError(f"the chainage scale must lie in (0, inf); got {scale!r}")
+        if self.position is None:
+            raise ValueError(f"{self.source} has no position_m column to put in chainage")
+        if offset == 0.0 and scale == 1.0:
+            return self
+        error = None if self.position_error is None else scale * self.position_error
+        return dataclasses.replace(self, position=offset + scale * self.position,
+                                   position_error=error, motion=None)
+
+    def smoothed(self) -> Record:
+        """This record with its positions replaced by its smoothed motion's (and holding it)."""
+        motion = self.smoothed_motion()
+        return dataclasses.replace(self, position=motion.position(self.time), motion=motion)
+
+    def window(self, k: np.ndarray, shift: float = 0.0, source: str | None = None) -> Record:
+        """The samples ``k`` (indices) as a record of their own, positions moved by
+        ``-shift`` m, following this record's smoothed motion if it has one."""
+        return Record(time=self.time[k], acc=self.acc[k],
+                      position=None if self.position is None else self.position[k] - shift,
+                      source=self.source if source is None else source,
+                      position_error=self.position_error,
+                      motion=None if self.motion is None else self.motion.shifted(-shift))
 
     @property
     def n(self) -> int:
@@ -88,12 +146,15 @@ class Record:
         m, m/s^2, m/s^3): the motion ``x(t) = x0 + speed t + acceleration t^2/2 + jerk t^3/6``
         the model follows.
 
-        With positions in the record, a least-squares cubic through them (fewer
-        terms for short records); given ``speed`` / ``x0`` must agree with it.
-        Refused, with the row: a position further than ``MAX_POSITION_DEVIATION``
-        from the smoothed motion (a jump, an odometer reset), and positions going
-        backwards (a smoothed speed that is not positive throughout). Without
-        positions, ``speed`` and ``x0`` must be given and the speed is constant.
+        With positions in the record, the least-squares cubic (fewer terms for short
+        records) through its smoothed motion (``smoothed_motion``: the positions are
+        measurements, scattered by their error); given ``speed`` / ``x0`` must agree
+        with it. Refused, with the row: a position that the positions' error does not
+        explain (a jump, an odometer reset; ``jaxtrack.motion``), a cubic that departs
+        from the smoothed motion by more than ``MAX_POSITION_DEVIATION`` (a speed that
+        changes more than the model follows), and positions going backwards (a smoothed
+        speed that is not positive throughout). Without positions, ``speed`` and ``x0``
+        must be given and the speed is constant.
         """
         if self.position is None:
             if speed is None:
@@ -103,7 +164,7 @@ class Record:
                 raise ValueError(f"{self.source} has no position_m column, so x0 (the leading "
                                  "wheelset's position at the first sample) must be given (--x0-m)")
             return float(speed), float(x0), 0.0, 0.0
-        t, x = self.elapsed, self.position
+        t, x = self.elapsed, self.smoothed_motion().position(self.time)
         degree = min(3, self.n // 10)
         scale = max(float(t[-1]), 1e-12)
         coef = np.polynomial.polynomial.polyfit(t / scale, x, degree)
@@ -113,8 +174,8 @@ class Record:
         if dev.max() > MAX_POSITION_DEVIATION:
             row = int(np.argmax(dev))
             raise ValueError(
-                f"{self.source}: position_m departs from the smoothed motion (a cubic in time) by "
-                f"{dev.max():.3g} m at row {row + 2}: a jump, or a speed that changes more than a "
+                f"{self.source}: the model's motion (a cubic in time) departs from the smoothed "
+                f"positions by {dev.max():.3g} m at row {row + 2}: the speed changes more than a "
                 f"cubic follows (cut the record shorter); at most {MAX_POSITION_DEVIATION:g} m")
         x0_fit, v0, acc, jerk = coef[0], coef[1], 2.0 * coef[2], 6.0 * coef[3]
         v = v0 + acc * t + 0.5 * jerk * t**2

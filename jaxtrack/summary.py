@@ -215,6 +215,12 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
         count = result.profile.count
         p, sd = result.params.reshape(count, 3), result.std.reshape(count, 3)
         scale = np.array([1e3, 1.0, 1.0])
+        passes = tuple(exp) if isinstance(exp, (tuple, list)) else (exp,)
+        at = _position_std_at(passes, p[:, 2])
+        if at is not None:  # the centre sits on the smoothed positions, as uncertain
+            sd = sd.copy()
+            sd[:, 2] = np.hypot(sd[:, 2], at)
+            summary["position_std_m"] = float(at[0]) if count == 1 else at.tolist()
         for j, key in enumerate(("amplitude_mm", "wavelength_m", "centre_m")):
             vals = [_json_float(scale[j] * v) for v in p[:, j]]
             stds = [_json_float(scale[j] * v) for v in sd[:, j]]
@@ -242,6 +248,21 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
     return summary
 
 
+def _position_std_at(passes, centres):
+    """m, the smoothed positions' standard deviation where the leading wheelset passes each
+    of ``centres`` (m); over several passes that of their mean (each locates the settlement
+    alike). None when a pass has no positions (its speed and start were given)."""
+    per_pass = []
+    for e in passes:
+        rec = e.record
+        if rec.position is None:
+            return None
+        motion = rec.smoothed_motion()
+        per_pass.append(motion.position_std(np.interp(centres, motion.position(rec.time),
+                                                      rec.time)))
+    return np.sqrt(np.sum(np.square(per_pass), axis=0)) / len(per_pass)
+
+
 def _pass_summary(e) -> dict:
     return dict(speed_kmh=3.6 * e.speed, speed_range_kmh=[3.6 * v for v in e.speed_range],
                 acceleration_m_s2=e.acceleration, x0_m=e.x0, sensor_offset_m=e.sensor_offset,
@@ -256,7 +277,8 @@ def _noise_summary(result) -> dict:
                 "uncertainty": {
                     "short": "white noise only",
                     "includes": "white noise at the residual's variance, linearised at the "
-                                "optimum (Gauss-Newton)",
+                                "optimum (Gauss-Newton); the centre's also the smoothed "
+                                "positions' error there (position_std_m)",
                     "excludes": "correlation in the residual (random track irregularity: "
                                 "understates the error when the record holds any), model "
                                 "error, local minima"}}
@@ -266,7 +288,9 @@ def _noise_summary(result) -> dict:
         "short": "irregularity response + sensor noise",
         "includes": "the car-body response to random track irregularity (correlated) and "
                     "white sensor noise, at their levels estimated from the record, "
-                    "linearised at the optimum (generalised least squares, Gauss-Newton)",
+                    "linearised at the optimum (generalised least squares, Gauss-Newton); "
+                    "the centre's also the smoothed positions' error there "
+                    "(position_std_m)",
         "excludes": "the uncertainty of the two noise levels, the response's change near "
                     "the settlement and with speed changes, wavelengths outside the PSD band, "
                     "model error (vehicle and track parameters), local minima"}}

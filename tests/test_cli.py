@@ -1,3 +1,4 @@
+import csv
 import json
 
 import numpy as np
@@ -192,6 +193,28 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
     assert summary["method"] == "lm"
     printed = capsys.readouterr().out
     assert " lm " in printed and "converged" in printed
+    # the model's own positions are exact: what the centre inherits from them is the floor's
+    assert 0.0 < summary["position_std_m"] < 1e-3
+    # GNSS-like positions (10 Hz fixes 0.3 m off, interpolated), their error stated: the
+    # same settlement, the centre's standard deviation now holding the positions'
+    with open(record) as fh:
+        table = list(csv.DictReader(fh))
+    t = np.array([float(r["time_s"]) for r in table])
+    fixes = np.arange(t[0], t[-1] + 0.1, 0.1)
+    gnss = np.interp(fixes, t, [float(r["position_m"]) for r in table])
+    gnss += np.random.default_rng(5).normal(0.0, 0.3, fixes.size)
+    with open(record, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(table[0]))
+        w.writeheader()
+        for r, p in zip(table, np.interp(t, fixes, gnss)):
+            w.writerow({**r, "position_m": repr(float(p))})
+    assert main(["fit", str(record), "--start", "7,13,43", "--noise", "white", *model,
+                 "--position-error-m", "0.3", "--out", str(out)]) == 0
+    noisy = json.loads((out / "fit.json").read_text())
+    assert 0.05 < noisy["position_std_m"] < 0.3
+    assert noisy["centre_m_std"] >= noisy["position_std_m"]
+    assert abs(noisy["centre_m"] - 40.0) < max(0.5, 3.0 * noisy["centre_m_std"])
+    assert noisy["amplitude_mm"] == pytest.approx(10.0, rel=0.05)
 
 
 def test_fit_command_passes_basin_starts_for_one_cosine_under_correlated_noise(

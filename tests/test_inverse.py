@@ -314,9 +314,11 @@ def test_kinematics_of_a_braking_record():
 
 
 @pytest.mark.parametrize("change, match", [
-    (lambda p: p.__setitem__(slice(150, None), p[150:] - 3.0),
-     "departs from the smoothed motion .* by 1.57 m at row 152"),
-    (lambda p: p.__setitem__(300, p[300] + 1.5), "departs from the smoothed motion .* at row 302"),
+    (lambda p: p.__setitem__(slice(150, None), p[150:] - 3.0),  # a step between rows 151, 152
+     r"position_m at row 15[12] .* m from the smoothed motion, more than 0.5 m with no position "
+     "error stated"),
+    (lambda p: p.__setitem__(300, p[300] + 1.5),
+     r"position_m at row 302 \(76.5 m\) lies \+1.\d+ m from the smoothed motion"),
 ])
 def test_impossible_positions_are_refused_with_the_row(change, match):
     t = np.arange(400) / 500.0

@@ -160,8 +160,8 @@ def test_scan_refusals_name_the_problem():
     with pytest.raises(ValueError, match="needs the position_m column"):
         sc.scan(jt.Record(time=t, acc=np.sin(t)))
     x = 80.0 * t
-    x[700] = x[698]
-    with pytest.raises(ValueError, match="position_m must increase"):
+    x[700] = x[698]  # a glitch 0.32 m back: a jump off the smoothed motion, named by its row
+    with pytest.raises(ValueError, match=r"position_m at row 702 \(111.68 m\) lies -0.32 m"):
         sc.scan(jt.Record(time=t, acc=np.sin(t), position=x))
     short = np.arange(300) * 0.002
     with pytest.raises(ValueError, match="shorter than one window"):
@@ -207,7 +207,9 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
     issue's 15 % or, where the record holds less than that (the irregularity draw
     decides), within 3 of the fit's own standard deviations; anything else it reports
     must be a peak near the threshold, as settlement-free line gives at the stated rate
-    (this draw's irregularity holds a 2.7 mm look-alike at 421 m, LR 21 against 19).
+    (this draw's irregularity holds a 2.7 mm look-alike at 421 m, LR 21 against 19). The
+    positions are a GNSS log's (10 Hz, 0.4 m RMS, interpolated), smoothed over the record,
+    and each centre's standard deviation holds the smoothed position's.
     Every detection's fit after the first runs the first one's compiled programs: the
     process keeps no new memory mappings of compiled code per detection (a program keeps
     ~1 000; a long scan that compiled per detection reached vm.max_map_count and died)."""
@@ -226,9 +228,22 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
                  "--centre-m", "200,400", "--x0-m", "80", "--braking-m-s2", "0.25",
                  "--noise", "0.05", "--irregularity", "chinese-hsr", *preset,
                  "--out", str(record)]) == 0
+    # positions as a train's GNSS gives them: 10 Hz fixes 0.4 m RMS off, interpolated to
+    # the samples (a fit per window refused such positions until they were smoothed)
+    with open(record) as fh:
+        table = list(csv.DictReader(fh))
+    t = np.array([float(r["time_s"]) for r in table])
+    x = np.array([float(r["position_m"]) for r in table])
+    fixes = np.arange(t[0], t[-1] + 0.1, 0.1)
+    gnss = np.interp(fixes, t, x) + np.random.default_rng(7).normal(0.0, 0.4, fixes.size)
+    with open(record, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(table[0]))
+        w.writeheader()
+        for r, p in zip(table, np.interp(t, fixes, gnss)):
+            w.writerow({**r, "position_m": repr(float(p))})
     out = tmp_path / "scan"
     assert main(["scan", str(record), "--calibration-km", "100", *preset,
-                 "--out", str(out)]) == 0
+                 "--position-error-m", "0.4", "--out", str(out)]) == 0
     with open(out / "settlements.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert tuple(rows[0]) == SCAN_COLUMNS if rows else False
@@ -241,6 +256,10 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
         assert len(near) == 1, (c, rows)
         row = near[0]
         assert abs(float(row["centre_m"]) - c) < 1.0
+        # the smoothed positions' own uncertainty, a tenth to a third of a metre, is in it
+        assert 0.05 < summary["detections"][rows.index(row)]["position_std_m"] < 0.4
+        assert float(row["centre_m_std"]) >= summary["detections"][rows.index(row)][
+            "position_std_m"]
         for name, true in (("amplitude_mm", a), ("wavelength_m", s)):
             err = abs(float(row[name]) - true)
             assert err < max(0.15 * true, 3.0 * float(row[name + "_std"])), (name, row)

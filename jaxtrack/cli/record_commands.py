@@ -151,7 +151,7 @@ def _cmd_fit(args) -> int:
         raise ValueError(f"--smooth-width-mm must lie in (0, inf) mm; got {check_width:g}")
     passes = []
     for path in args.record:  # several records: passes over the same section, one settlement
-        record = read_record(path)
+        record = _stated_positions(read_record(path), args)
         speed = None if args.speed_kmh is None else args.speed_kmh / KMH
         x0 = args.x0_m
         if record.position is None:
@@ -230,7 +230,7 @@ def _cmd_scan(args) -> int:
     from ..summary import write_scan
 
     track, modes, dt = model_setup(args)
-    record = read_record(args.record)
+    record = _stated_positions(read_record(args.record), args)
     print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s"
           + ("" if record.position is None else
              f", {record.position[0]:.6g} to {record.position[-1]:.6g} m"))
@@ -321,6 +321,7 @@ def fit_args(p):
     p.add_argument("--x0-m", type=float, default=None,
                    help=f"leading wheelset position at the first sample (m; default "
                         f"{DEFAULT_X0:g}, or from position_m)")
+    _add_position_args(p)
     p.add_argument("--window-m", default=None,
                    help="LO:HI (m), the stretch to fit; default: all of it that every wheelset "
                         "crosses during the record")
@@ -358,6 +359,36 @@ def fit_args(p):
     p.set_defaults(func=_cmd_fit)
 
 
+def _stated_positions(record, args):
+    """``record`` with the positions' error that ``--position-error-m`` states (m), in the
+    chainage that ``--chainage-offset-m`` / ``--chainage-scale`` give."""
+    if args.position_error_m is not None:
+        if record.position is None:
+            raise ValueError(f"--position-error-m: {record.source} has no position_m column")
+        record = dataclasses.replace(record, position_error=args.position_error_m)
+    if (args.chainage_offset_m, args.chainage_scale) != (0.0, 1.0):
+        if record.position is None:
+            raise ValueError(f"--chainage-offset-m / --chainage-scale: {record.source} has no "
+                             "position_m column")
+        record = record.in_chainage(args.chainage_offset_m, args.chainage_scale)
+    return record
+
+
+def _add_position_args(p):
+    p.add_argument("--position-error-m", type=float, default=None,
+                   help="standard error of the record's position_m (m; GNSS or odometer, "
+                        "e.g. 0.4): the positions are then smoothed as measurements with it, a "
+                        "position refused only past 6 times it, and the smoothed position's "
+                        "uncertainty added to each centre's (default: estimated from the "
+                        "positions' scatter, a position 0.5 m off the smoothed motion refused)")
+    p.add_argument("--chainage-offset-m", type=float, default=0.0,
+                   help="the line's chainage (m) where position_m is 0: positions, and every "
+                        "centre reported, become OFFSET + SCALE x position_m (default 0)")
+    p.add_argument("--chainage-scale", type=float, default=1.0,
+                   help="metres of line per metre of position_m (an odometer's calibration; "
+                        "default 1)")
+
+
 def scan_args(p):
     from ..inference.scan import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE, SCAN_SLABS
 
@@ -373,6 +404,7 @@ def scan_args(p):
                    help="km of settlement-free records (drawn from the fitted noise model) that "
                         f"set the threshold (default {DEFAULT_CALIBRATION_KM})")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the calibration records")
+    _add_position_args(p)
     add_smooth_width_arg(p)
     add_vehicle_arg(p)
     add_model_args(p, periods=SCAN_SLABS)

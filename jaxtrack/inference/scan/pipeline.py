@@ -159,7 +159,11 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
     vehicle.check_sensor(sensor_offset, sensor_car)
     rear = vehicle.wheelset_span
 
-    # kinematics and windows
+    # kinematics and windows, from one smooth motion over the whole record: the windows,
+    # the speed bins and every window's fit follow it, not the positions' scatter
+    raw = record
+    record = record.smoothed()
+    motion = record.motion
     t, x = record.time, record.position
     v = local_speed(t, x, span=0.5)
     v_lo, v_hi = float(v.min()), float(v.max())
@@ -224,6 +228,11 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
         row = {**d.row(), "false_alarm_probability": exceedance(km, d.statistic)}
         if d.fit is not None:
             row.update(fitted_columns(d.fit.result, d.fit.shift))
+            # the fit places the settlement on the smoothed positions: their error at the
+            # moment the leading wheelset passes its centre moves it as much
+            at = float(motion.position_std(np.interp(row["centre_m"], x, t)))
+            row["centre_m_std"] = math.hypot(row["centre_m_std"], at)
+            row["position_std_m"] = at
         rows.append(row)
     # after the fits moved the detections' centres
     merged = [{"centre_m": peak.centre_m, "wavelength_m": peak.wavelength_m,
@@ -244,6 +253,10 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
             "sensor_car": int(sensor_car),
             "modes": list(dataclasses.astuple(modes)), "dt_s": dt,
             "skipped": [[float(t[a]), float(t[b - 1])] for a, b in line.short],
+            "positions": {"error_m": motion.error, "stated": raw.position_error is not None,
+                          "correlation_samples": motion.correlation,
+                          "knot_spacing_s": motion.spacing,
+                          "largest_smoothing_m": float(np.max(np.abs(raw.position - x)))},
             "merged_peaks": merged,
             "seconds": {"templates_and_noise_spectra": model.seconds,
                         "detection_and_calibration": t_detect, "fits": t_fits,
@@ -261,12 +274,6 @@ def _check_record(record: Record):
         raise ValueError(f"{record.source}: carbody_acc_m_s2 is constant "
                          f"({float(record.acc[0])!r} m/s^2 throughout): a dead sensor or a blank "
                          "column, nothing to scan")
-    back = np.flatnonzero(np.diff(record.position) <= 0.0)
-    if back.size:
-        row = int(back[0]) + 1
-        raise ValueError(f"{record.source}: position_m must increase with time (the train runs "
-                         f"in +x); row {row + 2} ({record.position[row]!r} m) does not pass row "
-                         f"{row + 1} ({record.position[row - 1]!r} m) ({back.size} such row(s))")
 
 
 def _check_sensor_floor(record: Record, scale, sensor_var, lam):

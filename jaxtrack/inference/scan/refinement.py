@@ -174,9 +174,7 @@ def window_experiment(model: ScanModel, record: Record, first: int, n: int, shif
     ``shift`` m (whole slabs) onto the model track."""
     from ..experiment import Experiment
 
-    k = first + np.arange(n)
-    window = Record(time=record.time[k], acc=record.acc[k], position=record.position[k] - shift,
-                    source=f"{record.source} from sample {first}")
+    window = record.window(first + np.arange(n), shift, f"{record.source} from sample {first}")
     return Experiment.from_record(window, track=model.track, vehicle=model.vehicle,
                                   modes=model.modes, dt=model.dt, contact=model.contact,
                                   sensor_offset=model.sensor_offset, sensor_car=model.sensor_car)
