@@ -170,9 +170,11 @@ def smooth_motion(t: RealArrayLike, x: RealArrayLike, *, error: float | None = N
         # scatter itself (positions a model made exactly keep their motion exactly), judged
         # and given an uncertainty by no less than MIN_POSITION_ERROR
         scatter = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-        coef, _ = solve(max(scatter, 1e-9 * max(1.0, float(np.ptp(x)))))
+        weight = max(scatter, 1e-9 * max(1.0, float(np.ptp(x))))
+        coef, cov = solve(weight)
         sigma = max(scatter, MIN_POSITION_ERROR)
-        cov = solve(sigma)[1]
+        if sigma != weight:
+            cov = solve(sigma)[1]
         r = x - B @ coef
         limit = min(MAX_POSITION_SIGMAS * sigma, unstated_limit)
     worst = int(np.argmax(np.abs(r)))
