@@ -57,7 +57,7 @@ class Record:
     how far they scatter about the smoothed motion, and a position more than
     ``MAX_POSITION_DEVIATION`` from it refused."""
     motion: Motion | None = dataclasses.field(default=None, compare=False)
-    """The smoothed motion of the whole record this one is part of (``with_motion``), if
+    """The smoothed motion of the whole record this one is part of (``smoothed``), if
     known: a window of a scanned line follows its line's motion, not one of its own."""
 
     def __post_init__(self):
@@ -77,10 +77,6 @@ class Record:
             raise ValueError(f"{self.source} has no position_m column")
         return smooth_motion(self.time, self.position, error=self.position_error,
                              source=self.source, unstated_limit=MAX_POSITION_DEVIATION)
-
-    def with_motion(self) -> Record:
-        """This record holding its smoothed motion, which its windows then share."""
-        return dataclasses.replace(self, motion=self.smoothed_motion())
 
     def in_chainage(self, offset: float = 0.0, scale: float = 1.0) -> Record:
         """This record with its positions ``offset + scale * position_m`` (m): an odometer's

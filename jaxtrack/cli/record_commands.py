@@ -361,26 +361,25 @@ def fit_args(p):
 
 def _stated_positions(record, args):
     """``record`` with the positions' error that ``--position-error-m`` states (m), in the
-    chainage that ``--chainage-offset-m`` / ``--chainage-scale`` give."""
+    chainage that ``--chainage-offset-m`` / ``--chainage-scale`` give (scan)."""
     if args.position_error_m is not None:
         if record.position is None:
             raise ValueError(f"--position-error-m: {record.source} has no position_m column")
         record = dataclasses.replace(record, position_error=args.position_error_m)
-    if (args.chainage_offset_m, args.chainage_scale) != (0.0, 1.0):
-        if record.position is None:
-            raise ValueError(f"--chainage-offset-m / --chainage-scale: {record.source} has no "
-                             "position_m column")
+    if (getattr(args, "chainage_offset_m", 0.0), getattr(args, "chainage_scale", 1.0)) != (0.0, 1.0):
         record = record.in_chainage(args.chainage_offset_m, args.chainage_scale)
     return record
 
 
-def _add_position_args(p):
+def _add_position_args(p, *, chainage=False):
     p.add_argument("--position-error-m", type=float, default=None,
                    help="standard error of the record's position_m (m; GNSS or odometer, "
                         "e.g. 0.4): the positions are then smoothed as measurements with it, a "
                         "position refused only past 6 times it, and the smoothed position's "
                         "uncertainty added to each centre's (default: estimated from the "
                         "positions' scatter, a position 0.5 m off the smoothed motion refused)")
+    if not chainage:  # a fit's model track lies where its record's positions are
+        return
     p.add_argument("--chainage-offset-m", type=float, default=0.0,
                    help="the line's chainage (m) where position_m is 0: positions, and every "
                         "centre reported, become OFFSET + SCALE x position_m (default 0)")
@@ -404,7 +403,7 @@ def scan_args(p):
                    help="km of settlement-free records (drawn from the fitted noise model) that "
                         f"set the threshold (default {DEFAULT_CALIBRATION_KM})")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the calibration records")
-    _add_position_args(p)
+    _add_position_args(p, chainage=True)
     add_smooth_width_arg(p)
     add_vehicle_arg(p)
     add_model_args(p, periods=SCAN_SLABS)
