@@ -208,6 +208,7 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
     from .inference.profiles import FreeProfile
 
     window = result.profile.window
+    passes = tuple(exp) if isinstance(exp, (tuple, list)) else (exp,)
     summary = {}
     if isinstance(result.profile, FreeProfile):
         summary.update(_free_summary(result))
@@ -215,7 +216,6 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
         count = result.profile.count
         p, sd = result.params.reshape(count, 3), result.std.reshape(count, 3)
         scale = np.array([1e3, 1.0, 1.0])
-        passes = tuple(exp) if isinstance(exp, (tuple, list)) else (exp,)
         at = _position_std_at(passes, p[:, 2])
         if at is not None:  # the centre sits on the smoothed positions, as uncertain
             sd = sd.copy()
@@ -226,7 +226,6 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
             stds = [_json_float(scale[j] * v) for v in sd[:, j]]
             summary[key] = vals[0] if count == 1 else vals
             summary[key + "_std"] = stds[0] if count == 1 else stds
-    passes = tuple(exp) if isinstance(exp, (tuple, list)) else (exp,)
     first = passes[0]
     summary.update(
         loss=result.loss, data_loss=result.data_loss, residual_rms_m_s2=result.residual_rms,
