@@ -125,7 +125,9 @@ def main():
     exp = Experiment.from_record(rec, track=track, vehicle=vehicle, modes=modes, dt=dt)
     base = noise_model_for(exp)
     if gaussian:  # + the irregularity response drawn from the noise model at the PSD's level
-        xi = np.random.default_rng(7).standard_normal(measured.shape)
+        # in the noise model's coordinates: the complement of the bias terms, which the
+        # fit profiles out (a draw there is the projected noise)
+        xi = np.random.default_rng(7).standard_normal((measured.shape[0], base.eigvals.size))
         measured = measured + (xi * np.sqrt(base.eigvals)) @ base.eigvecs.T
     t_records = time.perf_counter() - t0
     print(f"records ({args.source}): {t_records:.1f} s", flush=True)

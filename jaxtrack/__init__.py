@@ -35,6 +35,7 @@ _MODULES = {
     "NoiseModel": "inference.noise",
     "CosineProfile": "inference.profiles",
     "FreeProfile": "inference.profiles",
+    "Filter": "acquisition",
     "Record": "record",
     "read_record": "record",
     "write_record": "record",
@@ -67,6 +68,7 @@ _SUBMODULES = ("metrics", "ride")  # jt.metrics, jt.ride
 
 if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
     from . import metrics, ride  # noqa: F401  (modules: jt.metrics, jt.ride)
+    from .acquisition import Filter
     from .contact import ExactContact, SmoothContact
     from .dynamics import DynamicResult, simulate
     from .fixed_point import RESULTS
@@ -129,6 +131,7 @@ __all__ = [
     "CosineSettlement",
     "Experiment",
     "FitResult",
+    "Filter",
     "FreeProfile",
     "Motion",
     "Record",

@@ -2,9 +2,12 @@
 
 A record is what an accelerometer on the car body gives as the train passes a
 suspected settlement: ``time_s`` and ``carbody_acc_m_s2`` (vertical, positive
-downward, the dynamic part only), optionally ``position_m`` (the leading
-wheelset's position along the track). Every check raises ``ValueError`` naming
-the column, the row and what is allowed; nothing is dropped or clipped.
+downward), optionally ``position_m`` (the leading wheelset's position along the
+track). The acceleration may be in g instead (``carbody_acc_g``, or ``carbody_acc``
+with ``units="g"``; ``STANDARD_GRAVITY`` m/s^2 each), and may hold a bias, a slow
+drift or a DC-coupled sensor's 1 g: the fits and the scan profile them out
+(``jaxtrack.inference.bias``). Every check raises ``ValueError`` naming the column,
+the row and what is allowed; nothing is dropped or clipped.
 """
 
 from __future__ import annotations
@@ -21,10 +24,14 @@ from ._types import PathLike, RealArrayLike
 from .motion import Motion, smooth_motion
 
 __all__ = ["Record", "read_record", "read_trajectory", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
-           "MAX_POSITION_DEVIATION", "MAX_STEP_RATIO"]
+           "MAX_POSITION_DEVIATION", "MAX_STEP_RATIO", "ACC_COLUMNS", "UNITS", "STANDARD_GRAVITY"]
 
 REQUIRED_COLUMNS = ("time_s", "carbody_acc_m_s2")
 OPTIONAL_COLUMNS = ("position_m",)
+# the acceleration column, by its unit: m/s^2, g, or as ``units`` states
+ACC_COLUMNS = {"carbody_acc_m_s2": "m/s2", "carbody_acc_g": "g", "carbody_acc": None}
+UNITS = ("m/s2", "g")
+STANDARD_GRAVITY = 9.80665  # m/s^2 per g (the 3rd CGPM, 1901; ISO 80000-3)
 TRAJECTORY_COLUMNS = ("time_s", "position_m")  # a speed profile (jaxtrack synth --positions)
 # A fit needs the passage itself sampled, not a handful of points: 20 samples is
 # well under any real record (a 500 Hz accelerometer gives 20 samples in 40 ms).
@@ -224,18 +231,40 @@ def _check_series(time, acc, position, source):
                          f"({time[row]!r} s) does not follow row {row + 1} ({time[row - 1]!r} s)")
 
 
-def read_record(path: PathLike) -> Record:
+def read_record(path: PathLike, units: str | None = None) -> Record:
     """Read and check a record CSV (header row, then one sample per row).
 
     Args:
-        path: the CSV (columns ``time_s``, ``carbody_acc_m_s2``, optionally ``position_m``).
+        path: the CSV (columns ``time_s``; the acceleration as ``carbody_acc_m_s2``,
+            ``carbody_acc_g`` or ``carbody_acc``; optionally ``position_m``).
+        units: the acceleration's unit, ``"m/s2"`` or ``"g"`` (one g is
+            ``STANDARD_GRAVITY`` m/s^2): needed for a ``carbody_acc`` column, and where
+            given it must agree with a column named for its unit.
 
     Returns:
-        A ``Record``; a missing column, a cell that is not a finite number, times that
-        do not increase raise ``ValueError`` naming the row.
+        A ``Record`` in m/s^2; a missing column, a cell that is not a finite number, times
+        that do not increase, units that are unknown or contradict the column raise
+        ``ValueError`` naming them.
     """
-    cols, source = _read_columns(path, REQUIRED_COLUMNS, OPTIONAL_COLUMNS, "record")
-    return Record(time=np.asarray(cols["time_s"]), acc=np.asarray(cols["carbody_acc_m_s2"]),
+    if units is not None and units not in UNITS:
+        raise ValueError(f"units must be one of {', '.join(UNITS)}; got {units!r}")
+    cols, source = _read_columns(path, ("time_s",), tuple(ACC_COLUMNS) + OPTIONAL_COLUMNS,
+                                 "record")
+    found = [c for c in ACC_COLUMNS if c in cols]
+    if len(found) != 1:
+        raise ValueError(f"{source} needs one acceleration column, {' or '.join(ACC_COLUMNS)}; "
+                         f"it has {', '.join(found) if found else 'none'}")
+    column = found[0]
+    unit = ACC_COLUMNS[column]
+    if unit is None and units is None:
+        raise ValueError(f"{source}: the column {column} does not say its unit: give units "
+                         f"(--units {' or --units '.join(UNITS)}) or name it carbody_acc_m_s2 or "
+                         "carbody_acc_g")
+    if unit is not None and units is not None and units != unit:
+        raise ValueError(f"{source}: units {units!r} contradict the column {column}, which is "
+                         f"in {unit}")
+    scale = STANDARD_GRAVITY if (unit or units) == "g" else 1.0
+    return Record(time=np.asarray(cols["time_s"]), acc=scale * np.asarray(cols[column]),
                   position=np.asarray(cols["position_m"]) if "position_m" in cols else None,
                   source=source)
 

@@ -239,12 +239,23 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
         layout_joint_m=float(first.track.x_start), layout_period_m=float(first.track.period),
     )
     summary.update(_noise_summary(result))
-    # every pass's kinematics and noise (one entry for a single record)
+    # every pass's kinematics, noise and bias (one entry for a single record)
     noises = result.noise if isinstance(result.noise, tuple) else (result.noise,) * len(passes)
+    biases = result.bias if isinstance(result.bias, tuple) else (result.bias,) * len(passes)
+    summary["bias"] = _bias_summary(first, biases[0])
     summary["passes"] = [dict(source=e.record.source, samples=e.record.n, **_pass_summary(e),
-                              noise=None if nm is None else nm.describe())
-                         for e, nm in zip(passes, noises)]
+                              noise=None if nm is None else nm.describe(),
+                              bias=_bias_summary(e, b))
+                         for e, nm, b in zip(passes, noises, biases)]
     return summary
+
+
+def _bias_summary(e, estimate) -> dict:
+    return {"model": e.bias, **{k: _json_float(v) for k, v in estimate.items()},
+            **({"at_s": float(np.mean(e.record.elapsed)),
+                "includes": "the noise model and the fitted settlement's uncertainty "
+                            "(linearised); the bias at at_s after the first sample"}
+               if estimate else {})}
 
 
 def _position_std_at(passes, centres):
@@ -266,7 +277,8 @@ def _pass_summary(e) -> dict:
     return dict(speed_kmh=3.6 * e.speed, speed_range_kmh=[3.6 * v for v in e.speed_range],
                 acceleration_m_s2=e.acceleration, x0_m=e.x0, sensor_offset_m=e.sensor_offset,
                 sensor_car=e.sensor_car,
-                band_hz=None if e.band is None else list(e.band))
+                band_hz=None if e.band is None else list(e.band),
+                filters=[f.describe() for f in e.filters])
 
 
 def _noise_summary(result) -> dict:
@@ -360,7 +372,8 @@ def _free_summary(result):
 
 
 SCAN_COLUMNS = ("centre_m", "centre_m_std", "amplitude_mm", "amplitude_mm_std", "wavelength_m",
-                "wavelength_m_std", "statistic", "false_alarm_probability", "fit_converged")
+                "wavelength_m_std", "statistic", "false_alarm_probability", "fit_converged",
+                "bias_m_s2", "bias_m_s2_std", "drift_m_s3", "drift_m_s3_std")
 
 
 def write_scan(out, result, record, *, resolution: str, vehicle: str = "crh3") -> dict:

@@ -1,5 +1,6 @@
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -215,6 +216,35 @@ def test_synth_then_fit_recovers_a_cosine_started_30_percent_off(tmp_path, capsy
     assert noisy["centre_m_std"] >= noisy["position_std_m"]
     assert abs(noisy["centre_m"] - 40.0) < max(0.5, 3.0 * noisy["centre_m_std"])
     assert noisy["amplitude_mm"] == pytest.approx(10.0, rel=0.05)
+    # the record as an acquisition chain leaves it: causally high-passed at 0.5 Hz and
+    # low-passed at 100 Hz (a delay of ~0.1 m at this speed), then a DC-coupled converter's
+    # 1 g, a bias and a drift, in g: the same settlement within its stds once the filters
+    # are stated, the bias and drift reported within theirs
+    from jaxtrack.acquisition import Filter, apply
+
+    chain = (Filter("highpass", 0.5), Filter("lowpass", 100.0, 4))
+    bias, drift, g = 0.03, 0.05, 9.80665
+    rows = list(csv.DictReader(record.open()))
+    acc = apply(chain, np.array([float(r["carbody_acc_m_s2"]) for r in rows]), 500.0)
+    with open(record, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time_s", "carbody_acc_g", "position_m"])
+        for r, a, ti in zip(rows, acc, t):
+            w.writerow([r["time_s"], repr(float((a + bias + drift * (ti - t.mean())) / g + 1.0)),
+                        r["position_m"]])
+    assert main(["fit", str(record), "--start", "7,13,43", "--noise", "white", *model,
+                 "--position-error-m", "0.3", "--units", "g", "--filter", "highpass:0.5",
+                 "--filter", "lowpass:100:4", "--out", str(out)]) == 0
+    dc = json.loads((out / "fit.json").read_text())
+    for key in ("amplitude_mm", "wavelength_m", "centre_m"):
+        assert abs(dc[key] - noisy[key]) < 3.0 * math.hypot(dc[key + "_std"],
+                                                            noisy[key + "_std"]), key
+    assert dc["filters"] == [f.describe() for f in chain]
+    b = dc["bias"]
+    assert b["model"] == "drift" and b["at_s"] == pytest.approx(t.mean() - t[0])
+    assert abs(b["bias_m_s2"] - (g + bias)) < 4 * b["bias_m_s2_std"]
+    assert abs(b["drift_m_s3"] - drift) < 4 * b["drift_m_s3_std"]
+    assert "sensor bias 9.8" in capsys.readouterr().out
 
 
 def test_fit_command_passes_basin_starts_for_one_cosine_under_correlated_noise(

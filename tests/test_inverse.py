@@ -273,7 +273,11 @@ def _rows(n, fmt=lambda i: f"{i * 0.002},{0.01 * i}"):
 @pytest.mark.parametrize(
     "text, match",
     [
-        ("time_s,acc\n" + _rows(30), r"missing the column\(s\) carbody_acc_m_s2"),
+        ("time_s,acc\n" + _rows(30), "needs one acceleration column, carbody_acc_m_s2 or "
+                                     "carbody_acc_g or carbody_acc; it has none"),
+        ("time_s,carbody_acc_m_s2,carbody_acc_g\n" + _rows(30, lambda i: f"{i * 0.002},0,0"),
+         "it has carbody_acc_m_s2, carbody_acc_g"),
+        ("time_s,carbody_acc\n" + _rows(30), "the column carbody_acc does not say its unit"),
         ("carbody_acc_m_s2\n" + "0.1\n" * 30, r"missing the column\(s\) time_s"),
         ("", "is empty"),
         ("time_s,carbody_acc_m_s2\n" + _rows(5) + "0.01,abc\n" + _rows(30),
@@ -388,7 +392,7 @@ def test_cli_fit_reports_bad_input(tmp_path, capsys):
 
     path = _write(tmp_path, "time_s,acc\n" + _rows(30))
     assert main(["fit", str(path), "--out", str(tmp_path / "o")]) == 2
-    assert "missing the column(s) carbody_acc_m_s2" in capsys.readouterr().err
+    assert "needs one acceleration column, carbody_acc_m_s2" in capsys.readouterr().err
     good = tmp_path / "good.csv"
     write_record(good, _record())
     assert main(["fit", str(good), "--profile", "cosines:0", "--out", str(tmp_path / "o")]) == 2
@@ -405,7 +409,10 @@ def test_band_pass_residual_dof_is_the_rank_of_the_filter():
     rate = (rec.n - 1) / rec.elapsed[-1]
     F = np.stack([np.asarray(bandpass(jnp.asarray(e), rate, exp.band)) for e in np.eye(rec.n)])
     assert exp.residual_dof == np.linalg.matrix_rank(F, tol=1e-9)
-    assert _experiment(rec).residual_dof == rec.n
+    # without a band, the complement of the bias terms (a bias and a drift by default)
+    P = np.stack([np.asarray(_experiment(rec).project(e)) for e in np.eye(rec.n)])
+    assert _experiment(rec).residual_dof == np.linalg.matrix_rank(P, tol=1e-9) == rec.n - 2
+    assert _experiment(rec, bias="none").residual_dof == rec.n
 
 
 def test_csv_with_byte_order_mark_and_trailing_blank_lines_reads(tmp_path):

@@ -209,7 +209,10 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
     must be a peak near the threshold, as settlement-free line gives at the stated rate
     (this draw's irregularity holds a 2.7 mm look-alike at 421 m, LR 21 against 19). The
     positions are a GNSS log's (10 Hz, 0.4 m RMS, interpolated), smoothed over the record,
-    and each centre's standard deviation holds the smoothed position's.
+    and each centre's standard deviation holds the smoothed position's. The accelerometer
+    is DC-coupled and recorded in g: 1 g, a bias of 0.02 m/s^2 and a drift of 0.05 m/s^2
+    over the record (and a slow wobble); the scan reports that bias along the line and
+    each fit its own, within their stds.
     Every detection's fit after the first runs the first one's compiled programs: the
     process keeps no new memory mappings of compiled code per detection (a program keeps
     ~1 000; a long scan that compiled per detection reached vm.max_map_count and died)."""
@@ -236,11 +239,18 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
     x = np.array([float(r["position_m"]) for r in table])
     fixes = np.arange(t[0], t[-1] + 0.1, 0.1)
     gnss = np.interp(fixes, t, x) + np.random.default_rng(7).normal(0.0, 0.4, fixes.size)
+    T = t[-1] - t[0]
+
+    def bias(s):  # m/s^2, the sensor's own, at times s
+        return 0.02 + 0.05 * (s - t[0]) / T + 0.003 * np.sin(2 * np.pi * (s - t[0]) / 20.0)
+
+    g = 9.80665
+    acc_g = np.array([float(r["carbody_acc_m_s2"]) for r in table]) / g + 1.0 + bias(t) / g
     with open(record, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(table[0]))
-        w.writeheader()
-        for r, p in zip(table, np.interp(t, fixes, gnss)):
-            w.writerow({**r, "position_m": repr(float(p))})
+        w = csv.writer(fh)
+        w.writerow(["time_s", "carbody_acc_g", "position_m"])
+        for r, p, a in zip(table, np.interp(t, fixes, gnss), acc_g):
+            w.writerow([r["time_s"], repr(float(a)), repr(float(p))])
     out = tmp_path / "scan"
     assert main(["scan", str(record), "--calibration-km", "100", *preset,
                  "--position-error-m", "0.4", "--out", str(out)]) == 0
@@ -290,5 +300,15 @@ def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, ca
         if d["leftover_centre_m"] is not None:
             assert 0.0 < abs(d["leftover_centre_m"] - d["centre_m"]) < summary["window_s"] * max(
                 summary["speed_range_m_s"])
+    # the bias, 1 g included: along the line and in each fit, within their stds
+    line_bias = summary["bias"]
+    assert line_bias["model"] == "drift" and line_bias["windows"] >= 1
+    low, high = bias(t).min() + g, bias(t).max() + g
+    assert low - 4 * line_bias["bias_m_s2_std"] <= line_bias["bias_m_s2"]["median"] <= (
+        high + 4 * line_bias["bias_m_s2_std"])
+    for d in summary["detections"]:
+        if d.get("bias_at_s") is not None:
+            assert abs(d["bias_m_s2"] - g - bias(d["bias_at_s"])) < 4 * d["bias_m_s2_std"], d
+            assert abs(d["drift_m_s3"] - 0.05 / T) < 4 * d["drift_m_s3_std"] + 0.003, d
     assert f"{len(rows)} settlement(s)" in capsys.readouterr().out
     assert len(maps) >= 2 and max(b - a for a, b in zip(maps, maps[1:])) < 300, maps

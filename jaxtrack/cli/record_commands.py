@@ -134,7 +134,7 @@ def _speeds(exp) -> str:
 def _cmd_fit(args) -> int:
     from ..contact import SmoothContact
     from ..dynamics import DEFAULT_SPEED, DEFAULT_X0
-    from ..inference.experiment import Experiment
+    from ..inference.experiment import Experiment, passes_of
     from ..inference.fitting import fit
     from ..inference.profiles import CosineProfile, FreeProfile
     from ..record import read_record
@@ -151,7 +151,7 @@ def _cmd_fit(args) -> int:
         raise ValueError(f"--smooth-width-mm must lie in (0, inf) mm; got {check_width:g}")
     passes = []
     for path in args.record:  # several records: passes over the same section, one settlement
-        record = _stated_positions(read_record(path), args)
+        record = _stated_positions(read_record(path, units=args.units), args)
         speed = None if args.speed_kmh is None else args.speed_kmh / KMH
         x0 = args.x0_m
         if record.position is None:
@@ -169,7 +169,8 @@ def _cmd_fit(args) -> int:
         passes.append(Experiment.from_record(
             record, speed=speed, x0=x0, track=track, vehicle=vehicle_of(args), modes=modes, dt=dt,
             contact=SmoothContact(1e-3 * args.smooth_width_mm),
-            sensor_offset=args.sensor_offset_m, band=band))
+            sensor_offset=args.sensor_offset_m, band=band, bias=args.bias,
+            filters=_filters(args)))
     if args.window_m is None:  # what every pass covers
         window = (max(e.coverage[0] for e in passes), min(e.coverage[1] for e in passes))
     else:
@@ -212,6 +213,12 @@ def _cmd_fit(args) -> int:
         shown = ", ".join(f"{v:.6g}" + ("" if s is None else f" ± {s:.2g}")
                           for v, s in zip(vals, stds))
         print(f"  {key:14s} {shown}  (± 1 std: {summary['uncertainty']['short']})")
+    for k, b in enumerate(passes_of(result.bias) if result.bias else ()):
+        if b:
+            drift = (f", drift {b['drift_m_s3']:.3g} ± {b['drift_m_s3_std']:.2g} m/s^3"
+                     if "drift_m_s3" in b else "")
+            print(f"  sensor bias{'' if len(passes) == 1 else f' (pass {k + 1})'} "
+                  f"{b['bias_m_s2']:.4g} ± {b['bias_m_s2_std']:.2g} m/s^2{drift}")
     extra = " profile.csv," if kind == "free" else ""
     print(f"wrote {args.out}/fit.json,{extra} fit_acceleration.png, fit_profile.png")
     if not result.converged:
@@ -225,12 +232,13 @@ def _cmd_scan(args) -> int:
     import jax
 
     from ..contact import SmoothContact
+    from ..inference.bias import DEFAULT_BIAS
     from ..inference.scan import scan
     from ..record import read_record
     from ..summary import write_scan
 
     track, modes, dt = model_setup(args)
-    record = _stated_positions(read_record(args.record), args)
+    record = _stated_positions(read_record(args.record, units=args.units), args)
     print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s"
           + ("" if record.position is None else
              f", {record.position[0]:.6g} to {record.position[-1]:.6g} m"))
@@ -238,7 +246,8 @@ def _cmd_scan(args) -> int:
                   contact=SmoothContact(1e-3 * args.smooth_width_mm),
                   sensor_offset=args.sensor_offset_m,
                   false_alarm_rate=args.false_alarm_per_km, calibration_km=args.calibration_km,
-                  profile=args.profile, key=jax.random.PRNGKey(args.seed))
+                  profile=args.profile, key=jax.random.PRNGKey(args.seed),
+                  bias=DEFAULT_BIAS if args.bias is None else args.bias, filters=_filters(args))
     write_scan(args.out, result, record, resolution=args.resolution, vehicle=args.vehicle)
     km = result.info["length_km"]
     seconds = result.info["seconds"]["total"]
@@ -322,6 +331,7 @@ def fit_args(p):
                    help=f"leading wheelset position at the first sample (m; default "
                         f"{DEFAULT_X0:g}, or from position_m)")
     _add_position_args(p)
+    _add_sensor_args(p)
     p.add_argument("--window-m", default=None,
                    help="LO:HI (m), the stretch to fit; default: all of it that every wheelset "
                         "crosses during the record")
@@ -371,6 +381,33 @@ def _stated_positions(record, args):
     return record
 
 
+def _filters(args):
+    from ..acquisition import parse_filter
+
+    return tuple(parse_filter(spec) for spec in args.filter or ())
+
+
+def _add_sensor_args(p):
+    from ..inference.bias import BIAS_MODELS
+    from ..record import UNITS
+
+    p.add_argument("--units", choices=UNITS, default=None,
+                   help="the acceleration column's unit, m/s2 or g (9.80665 m/s^2; a "
+                        "DC-coupled record's 1 g is a bias, see --bias): needed for a column "
+                        "named carbody_acc; carbody_acc_m_s2 and carbody_acc_g say their own")
+    p.add_argument("--bias", choices=BIAS_MODELS, default=None,
+                   help="the accelerometer's bias, profiled out of every comparison and "
+                        "reported: drift (default: a bias drifting linearly over each window), "
+                        "constant, or none (the record's mean is then information; the default "
+                        "with --band-hz, which removes it)")
+    p.add_argument("--filter", action="append", default=None, metavar="KIND:HZ[:ORDER[:PHASE]]",
+                   help="a filter the acquisition applied to the record, applied to the model "
+                        "too (repeat for several): highpass or lowpass, its cutoff (Hz), its "
+                        "Butterworth order (default 2), causal (default: as a recorder runs "
+                        "it live) or zero (forwards and backwards); e.g. --filter highpass:0.5 "
+                        "--filter lowpass:100:4")
+
+
 def _add_position_args(p, *, chainage=False):
     p.add_argument("--position-error-m", type=float, default=None,
                    help="standard error of the record's position_m (m; GNSS or odometer, "
@@ -404,6 +441,7 @@ def scan_args(p):
                         f"set the threshold (default {DEFAULT_CALIBRATION_KM})")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the calibration records")
     _add_position_args(p, chainage=True)
+    _add_sensor_args(p)
     add_smooth_width_arg(p)
     add_vehicle_arg(p)
     add_model_args(p, periods=SCAN_SLABS)

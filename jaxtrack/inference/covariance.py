@@ -27,11 +27,11 @@ def prior_weight(passes, variances):
 
 
 def white_weight(passes):
-    """Per pass: r -> w r with 0.5 sum_i |w_i r_i|^2 = mean_i mean(r_i^2) / P_i, the
-    least-squares loss's data term."""
+    """Per pass: r -> w P r with 0.5 sum_i |w_i P_i r_i|^2 = mean_i mean((P_i r_i)^2) / P_i,
+    the least-squares loss's data term (``P_i`` taking out the pass's bias terms)."""
     def weigh(e):
         w = math.sqrt(2.0 / (len(passes) * e.record.n * e.reference_power))
-        return lambda x: w * x
+        return lambda x: w * e.project(x)
     return [weigh(e) for e in passes]
 
 
@@ -63,7 +63,7 @@ def gauss_newton_covariance(exp, profile, p, *, noise=None, return_residual=Fals
 
     Directions the data do not determine come out with infinite variance (NaN
     covariances) rather than a pseudo-inverse's 0. ``return_residual``: also
-    the residual (a tuple of them for several passes).
+    the residual, as compared: the bias terms out (a tuple of them for several passes).
     """
     passes = passes_of(exp)
     noises = tuple(noise) if isinstance(noise, (tuple, list)) else (noise,) * len(passes)
@@ -74,7 +74,9 @@ def gauss_newton_covariance(exp, profile, p, *, noise=None, return_residual=Fals
     for e, nm in zip(passes, noises):
         def residual(q, e=e, nm=nm):
             r = e.residual(profile.settlement(q))
-            return (r if nm is None else nm.whiten(r)), r
+            project = getattr(e, "project", None)  # the bias terms out, where a pass has them
+            compared = r if project is None else project(r)
+            return (compared if nm is None else nm.whiten(r)), compared
 
         J, r = jax.jacfwd(residual, has_aux=True)(p)
         Js.append(np.asarray(J))

@@ -1,7 +1,9 @@
 """The experiment: a measured record and the forward model it is compared with.
 
 ``Experiment`` is the model on the record's time grid: settlement in, car-body
-acceleration at the sensor at the measured times out (optionally band-passed).
+acceleration at the sensor at the measured times out (optionally band-passed),
+compared with the record in the complement of the accelerometer's bias
+(``jaxtrack.inference.bias``).
 ``Pass`` is one experiment as the compiled fit sees it (data as leaves, layout as
 static fields); ``predict`` and ``loss`` are the forward model and the
 least-squares loss on passes; ``synthesize`` makes a record from the model, what a
@@ -21,6 +23,8 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._pytree import check_range, pytree_dataclass, static
+from ..acquisition import Filter
+from ..acquisition import apply as apply_filters
 from ..contact import ExactContact, SmoothContact
 from ..dynamics import CLEARANCE, DEFAULT_DT, DEFAULT_X0, END_TOLERANCE, plan_run, simulate, travel
 from ..fixed_point import RESULTS
@@ -30,9 +34,10 @@ from ..scenario import Scenario
 from ..settlement import check_on_track
 from ..track import Track
 from ..vehicle import AbstractVehicle, Vehicle
+from . import bias as _bias
 
 if TYPE_CHECKING:
-    from .._types import KeyLike, Profile, RealArrayLike
+    from .._types import ArrayLike, KeyLike, Profile, RealArrayLike
     from ..contact import ContactLaw
     from ..settlement import AbstractSettlement
 
@@ -57,9 +62,12 @@ class Experiment:
     ``sensor_offset`` (m, forward +) is where the accelerometer sits on the car
     body relative to its centre (pitch adds ``offset * pitch acceleration``).
     ``band`` (Hz) band-passes both series before they are compared; it needs a
-    uniformly sampled record. The model follows the record's smoothed positions
-    (``Record.kinematics``: speed, x0, acceleration and jerk at the first sample);
-    without positions it runs at the given constant speed. Build with
+    uniformly sampled record. ``filters`` (``acquisition.Filter``) are the acquisition's,
+    applied to the model as the record had them. ``bias`` (``bias.BIAS_MODELS``) is the accelerometer's
+    bias the comparison profiles out (a bias drifting linearly by default; none with a
+    band-pass, which removes the mean itself). The model follows the record's smoothed
+    positions (``Record.kinematics``: speed, x0, acceleration and jerk at the first
+    sample); without positions it runs at the given constant speed. Build with
     ``Experiment.from_record``.
     """
 
@@ -93,11 +101,16 @@ class Experiment:
     """m/s^2 of the leading wheelset at the first sample."""
     jerk: float = 0.0
     """m/s^3, the rate of change of its acceleration."""
+    bias: str = _bias.DEFAULT_BIAS
+    """The accelerometer's bias profiled out of the comparison (``bias.BIAS_MODELS``)."""
+    filters: tuple = ()
+    """The acquisition's filters (``acquisition.Filter``), applied to the model as the record
+    had them; they need a uniformly sampled record."""
 
     @classmethod
     def from_record(cls, record, *, speed=None, x0=None, track=None, vehicle=None, modes=None,
                     dt=DEFAULT_DT, contact=None, sensor_offset=0.0, sensor_car=0, band=None,
-                    irregularity=None, acceleration=None):
+                    irregularity=None, acceleration=None, bias=None, filters=()):
         track = Track() if track is None else track
         vehicle = Vehicle() if vehicle is None else vehicle
         if not isinstance(vehicle, AbstractVehicle):
@@ -120,13 +133,30 @@ class Experiment:
             check_range("band[0]", lo, 0.0, unit="Hz")
             check_range("band[1]", hi, lo, nyq, lo_open=True, unit="Hz")
             band = (lo, hi)
+        if bias is None:
+            bias = "none" if band is not None else _bias.DEFAULT_BIAS
+        _bias.bias_count(bias)
+        if band is not None and bias != "none":
+            raise ValueError(f"bias={bias!r} does not combine with a band-pass (band), which "
+                             "removes the record's mean itself: give bias='none' with a band")
+        filters = tuple(filters)
+        if filters:
+            if not all(isinstance(f, Filter) for f in filters):
+                raise ValueError("filters must be acquisition.Filter objects; got "
+                                 f"{[type(f).__name__ for f in filters]}")
+            if not record.is_uniform():
+                raise ValueError(f"the acquisition's filters need a uniformly sampled record; "
+                                 f"the time steps of {record.source} vary")
+            rate = (record.n - 1) / float(record.elapsed[-1])
+            for f in filters:
+                f.check_rate(rate)
         record.check_no_gaps()
         exp = cls(record=record, speed=float(speed), x0=float(x0), track=track,
                   vehicle=vehicle, modes=track.default_modes() if modes is None else modes,
                   dt=float(dt), contact=SmoothContact() if contact is None else contact,
                   sensor_offset=float(sensor_offset), sensor_car=int(sensor_car), band=band,
                   irregularity=irregularity,
-                  acceleration=acc, jerk=jerk)
+                  acceleration=acc, jerk=jerk, bias=bias, filters=filters)
         exp._check_on_track()
         return exp
 
@@ -196,6 +226,20 @@ class Experiment:
     def _model(self, settlement):
         return _model_acc(self.as_pass(), settlement)
 
+    @property
+    def bias_count(self) -> int:
+        """The bias terms profiled out: 0, 1 or 2."""
+        return _bias.bias_count(self.bias)
+
+    @functools.cached_property
+    def bias_basis(self) -> np.ndarray:
+        """(n, bias_count) orthonormal columns spanning the bias terms at the record's times."""
+        return _bias.bias_basis(self.record.elapsed, self.bias_count)
+
+    def project(self, x: ArrayLike) -> ArrayLike:
+        """``x`` (n,) or (n, k) in the complement of the bias terms (what the fit compares)."""
+        return _bias.project(self.bias_basis, x) if self.bias_count else x
+
     def as_pass(self) -> Pass:
         """This experiment as the compiled fit sees it (see ``Pass``)."""
         f = functools.partial(jnp.asarray, dtype=float)
@@ -207,18 +251,22 @@ class Experiment:
         steps = math.ceil(self.duration / self.dt - 1e-9)
         return Pass(self.track, self.vehicle, self.contact, self.irregularity, f(self.speed),
                      f(self.x0), f(self.acceleration), f(self.jerk), f(self.sensor_offset),
-                     f(self.record.elapsed), measured, jnp.mean(measured**2),
+                     f(self.record.elapsed), measured,
+                     jnp.mean(f(self.project(np.asarray(measured))) ** 2), f(self.bias_basis),
                      modes=self.modes, dt=self.dt, duration=steps * self.dt, band=self.band,
                      sensor_car=self.sensor_car,
-                     rate=1.0 if self.band is None else self._rate)
+                     rate=1.0 if self.band is None and not self.filters else self.rate,
+                     filters=self.filters)
 
     @property
-    def _rate(self) -> float:
+    def rate(self) -> float:
+        """Hz, the record's mean sampling rate."""
         return (self.record.n - 1) / float(self.record.elapsed[-1])
 
     @property
     def residual_dof(self) -> int:
-        """Independent values in a residual: n, or the rank of the band-pass projection.
+        """Independent values in a residual: n less the bias terms, or the rank of the
+        band-pass projection.
 
         The band-pass keeps a subspace of the record (two real dimensions per kept
         frequency, one at the Nyquist frequency, none at 0 Hz since the mean is
@@ -227,7 +275,7 @@ class Experiment:
         """
         n = self.record.n
         if self.band is None:
-            return n
+            return n - self.bias_count
         rate = (n - 1) / float(self.record.elapsed[-1])
         f = np.fft.rfftfreq(n, 1.0 / rate)
         keep = (f >= self.band[0]) & (f <= self.band[1])
@@ -238,7 +286,7 @@ class Experiment:
         return int(np.sum(weight[keep]))
 
     def _filter(self, y):
-        return y if self.band is None else bandpass(y, self._rate, self.band)
+        return y if self.band is None else bandpass(y, self.rate, self.band)
 
     def predict(self, settlement: AbstractSettlement) -> Float[Array, " n"]:
         """Model car-body acceleration (m/s^2) at the record's times, band-passed if asked."""
@@ -253,8 +301,8 @@ class Experiment:
 
     @property
     def reference_power(self) -> float:
-        """mean(a_meas^2) (m^2/s^4), the loss's normaliser."""
-        power = float(jnp.mean(self.measured**2))
+        """mean(a_meas^2) (m^2/s^4) with the bias terms taken out, the loss's normaliser."""
+        power = float(np.mean(self.project(np.asarray(self.measured)) ** 2))
         if power <= 0.0:
             raise ValueError(f"{self.record.source}: the measured acceleration is identically "
                              "zero (in the band); there is nothing to fit")
@@ -280,13 +328,15 @@ class Pass:
     sensor_offset: jnp.ndarray  # m
     elapsed: jnp.ndarray  # (n,) s from the first sample
     measured: jnp.ndarray  # (n,) m/s^2, band-passed if asked
-    power: jnp.ndarray  # mean(measured^2), the loss's normaliser
+    power: jnp.ndarray  # mean(measured^2) with the bias terms out, the loss's normaliser
+    bias_basis: jnp.ndarray  # (n, bias terms) orthonormal: what the comparison profiles out
     modes: ModeCounts = static(None)
     dt: float = static(DEFAULT_DT)
     duration: float = static(1.0)  # s the model runs
     band: tuple | None = static(None)
-    rate: float = static(1.0)  # Hz, for the band-pass
+    rate: float = static(1.0)  # Hz, for the band-pass and the filters
     sensor_car: int = static(0)
+    filters: tuple = static(())  # the acquisition's (acquisition.Filter)
 
 
 def _scenario(d: Pass, settlement) -> Scenario:
@@ -309,14 +359,16 @@ def _model_acc(d: Pass, settlement):
 
 
 def predict(d: Pass, settlement):
-    y = _model_acc(d, settlement)
+    y = apply_filters(d.filters, _model_acc(d, settlement), d.rate)
     return y if d.band is None else bandpass(y, d.rate, d.band)
 
 
 def loss(p, passes, profile):
-    """mean over passes of mean(r^2) / mean(a_meas^2), plus the penalty."""
+    """mean over passes of mean(r^2) / mean(a_meas^2), plus the penalty (r with the bias
+    terms profiled out)."""
     s = profile.settlement(p)
-    data = sum(jnp.mean((predict(d, s) - d.measured) ** 2) / d.power for d in passes)
+    data = sum(jnp.mean(_bias.project(d.bias_basis, predict(d, s) - d.measured) ** 2) / d.power
+               for d in passes)
     return data / len(passes) + profile.penalty(p)
 
 

@@ -35,6 +35,8 @@ import numpy as np
 from jaxtyping import Float
 
 from .._pytree import check_range
+from .bias import estimate as estimate_bias
+from .bias import project
 from .covariance import (
     covariance_from,
     gauss_newton_covariance,
@@ -80,13 +82,17 @@ def _grid_losses(P, passes, profile):
     profile = unwrap_profile(profile)
     can_scale = hasattr(profile, "scaled")
 
+    # in the complement of each pass's bias terms (the projection is symmetric and
+    # idempotent, so m' P y and m' P m take it once)
+    measured = [project(d.bias_basis, d.measured) for d in passes]
+
     def one(p):
         s = profile.settlement(p)
         w = [1.0 / (len(passes) * d.measured.size * d.power) for d in passes]
-        m = [predict(d, s) for d in passes]
-        a = sum(wi * mi @ d.measured for wi, mi, d in zip(w, m, passes))
+        m = [project(d.bias_basis, predict(d, s)) for d in passes]
+        a = sum(wi * mi @ y for wi, mi, y in zip(w, m, measured))
         b = sum(wi * mi @ mi for wi, mi in zip(w, m)) + profile.penalty(p)
-        yy = sum(wi * d.measured @ d.measured for wi, d in zip(w, passes))
+        yy = sum(wi * y @ y for wi, y in zip(w, measured))
         c = jnp.clip(a / b, *_SCALES) if can_scale else jnp.ones_like(a)
         return yy - 2.0 * c * a + c**2 * b, c, yy - 2.0 * a + b
 
@@ -159,6 +165,10 @@ class FitResult:
     """The least-squares stage's result (correlated noise only)."""
     method: str = "lm"
     """The least-squares stage's optimiser."""
+    bias: dict | tuple = dataclasses.field(default_factory=dict)
+    """The accelerometer's bias at the optimum (``bias.estimate``: bias and drift with their
+    standard deviations; empty where none is profiled out; a tuple of them, one per pass,
+    for several)."""
 
     @property
     def settlement(self):
@@ -285,8 +295,11 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
     # the estimate is the GLS's: its convergence is the fit's (white.converged keeps the
     # least-squares stage's, which may be cut short when it only supplies a start)
     converged = lm.converged
-    cov = covariance_from([whitener(m)(J) for m, J in zip(models, lm.jacobians_physical(profile))],
-                      lm.residuals, passes, models, lm.penalty_hessian_physical(profile))
+    jacobians = lm.jacobians_physical(profile)
+    cov = covariance_from([whitener(m)(J) for m, J in zip(models, jacobians)],
+                          lm.residuals, passes, models, lm.penalty_hessian_physical(profile))
+    bias = _biases(passes, residuals, jacobians, cov, models)
+    residuals = [e.project(r) for e, r in zip(passes, residuals)]  # as compared
     penalty = float(profile.penalty(jnp.asarray(p)))
     data_loss = float(np.mean([np.mean(r**2) / e.reference_power
                                for r, e in zip(residuals, passes)]))
@@ -297,10 +310,32 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
         iterations=len(history), converged=bool(converged),
         reason=f"GLS: {lm.reason}", history=tuple(history),
         predicted=stack([np.asarray(m) + r for m, r in zip(measured, residuals)]),
-        noise=stack(models), white=white, seconds=time.perf_counter() - t_start)
+        noise=stack(models), white=white, seconds=time.perf_counter() - t_start, bias=bias)
     say(f"GLS {'converged' if converged else 'NOT converged'}; residual RMS "
         f"{result.residual_rms:.4g} m/s^2")
     return result
+
+
+def _biases(passes, residuals, jacobians, cov, models):
+    """Each pass's bias (``bias.estimate``) at the optimum, from its unprojected residual and
+    the Jacobians with respect to the physical parameters (None: the settlement taken as
+    known), under its noise model (None: white, at the residual variance)."""
+    k = cov.shape[0]
+    operators = []
+    for e, r, nm in zip(passes, residuals, models):
+        if nm is not None:
+            operators.append(nm.bias_operators())
+            continue
+        rp = e.project(np.asarray(r))
+        s2 = float(rp @ rp) / max(e.residual_dof - k, 1)
+        operators.append((s2 * e.bias_basis, lambda x, e=e, s2=s2: e.project(x) / s2))
+    info = None if jacobians is None else sum(J.T @ Q(J) for J, (_, Q) in
+                                              zip(jacobians, operators))
+    return stack([estimate_bias(e.record.elapsed, r, e.bias_count, sigma_B=SB, precision=Q,
+                                jacobian=None if jacobians is None else J, cov=cov,
+                                information=info)
+                  for e, r, (SB, Q), J in zip(passes, residuals, operators,
+                                              jacobians or (None,) * len(passes))])
 
 
 def _best_start(theta, gls_starts, profile, data, key, weigh, kappa, say):
@@ -410,18 +445,21 @@ def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam
                                   rough_tol=lambda phi: phi / n_samples)
         theta, converged, reason, it = lm.theta, lm.converged, lm.reason, lm.steps
         at_theta = lm.at_theta
-        rs = lm.residuals
-        cov = covariance_from(lm.jacobians_physical(profile), rs, passes, (None,) * len(passes),
-                          lm.penalty_hessian_physical(profile))
+        raw, jacobians = lm.residuals, lm.jacobians_physical(profile)
+        rs = [e.project(r) for e, r in zip(passes, raw)]
+        cov = covariance_from([e.project(J) for e, J in zip(passes, jacobians)], rs, passes,
+                              (None,) * len(passes), lm.penalty_hessian_physical(profile))
     else:
         at_theta = None
         theta, converged, reason, it = lbfgs_minimise(theta0, data, key, history, say, profile,
                                               adam_steps=adam_steps, adam_lr=adam_lr,
                                               max_iter=max_iter, gtol=gtol, ftol=ftol,
                                               patience=patience)
-        cov, rs = gauss_newton_covariance(passes, profile, np.asarray(profile.to_physical(theta)),
-                                          return_residual=True)
+        p_opt = np.asarray(profile.to_physical(theta))
+        cov, rs = gauss_newton_covariance(passes, profile, p_opt, return_residual=True)
         rs = passes_of(rs)
+        settlement = profile.settlement(jnp.asarray(p_opt))
+        raw, jacobians = [np.asarray(e.residual(settlement)) for e in passes], None
     p = np.asarray(profile.to_physical(jnp.asarray(theta)))
     measured = [np.asarray(e.measured) for e in passes]
     penalty = float(profile.penalty(jnp.asarray(p)))
@@ -433,7 +471,8 @@ def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam
         residual_rms=float(np.sqrt(np.mean(np.concatenate(rs) ** 2))), iterations=it,
         converged=converged, reason=reason, start=p0, grid=P, grid_loss=grid_loss,
         history=tuple(history), predicted=stack([m + r for m, r in zip(measured, rs)]),
-        measured=stack(measured), seconds=time.perf_counter() - t_start, method=method)
+        measured=stack(measured), seconds=time.perf_counter() - t_start, method=method,
+        bias=_biases(passes, raw, jacobians, cov, (None,) * len(passes)))
     say(f"{'converged' if converged else 'NOT converged'} after {it} iterations ({reason}); "
         f"loss {final:.4g}, residual RMS {result.residual_rms:.4g} m/s^2")
     return result, np.asarray(theta), at_theta

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import jax.numpy as jnp
 import numpy as np
@@ -40,7 +41,9 @@ from jaxtyping import Array, Float
 
 from .._pytree import check_range
 from .._types import ArrayLike, RealArrayLike
+from ..acquisition import response as filter_response
 from ..irregularity import chinese_hsr_psd
+from .bias import BIAS_MODELS, bias_basis, complement
 
 __all__ = ["NoiseModel", "carbody_transfer", "transfer_function", "irregularity_response_psd",
            "ml_levels",
@@ -168,6 +171,11 @@ class NoiseModel:
     response's covariance for the PSD at its published level; ``irregularity_scale``
     multiplies the PSD (1 = the Chinese average; the irregularity's RMS scales
     with its square root); ``sensor_std`` (m/s^2) is white noise.
+
+    With ``bias`` terms (``jaxtrack.inference.bias``), ``eigvecs`` (n, n - bias) span the
+    complement of the bias basis and ``eigvals`` are those of R restricted to it: every
+    whitened residual, likelihood and level estimate is then the restricted one, blind
+    to the accelerometer's bias and drift.
     """
 
     eigvals: Float[np.ndarray, " n"]
@@ -181,10 +189,19 @@ class NoiseModel:
     """m/s^2, the standard deviation of the white sensor noise."""
     info: dict = dataclasses.field(default_factory=dict)
     """How R was made (fit.json)."""
+    bias: int = 0
+    """The bias terms profiled out (``bias.bias_count``)."""
+    bias_basis: Float[np.ndarray, "n b"] | None = None
+    """Their orthonormal basis B at the record's times."""
+    bias_RB: Float[np.ndarray, "n b"] | None = None
+    """R B (m^2/s^4): what estimating the bias needs of the full covariance."""
 
     @classmethod
     def from_spectrum(cls, times: RealArrayLike, f: Float[np.ndarray, " n_f"], df: float,
-                      S: Float[np.ndarray, " n_f"], info: dict | None = None) -> NoiseModel:
+                      S: Float[np.ndarray, " n_f"], info: dict | None = None,
+                      bias: int = 0) -> NoiseModel:
+        """The model on the samples at ``times`` (s) of the one-sided spectrum ``S`` at the
+        frequencies ``f`` (Hz, spaced ``df``), ``bias`` terms profiled out."""
         t = np.asarray(times, float)
         n = t.size
         step = (t[-1] - t[0]) / max(n - 1, 1)
@@ -195,12 +212,33 @@ class NoiseModel:
             R = autocovariance(f, df, S, step * k)[np.abs(k[:, None] - k[None, :])]
         else:
             R = autocovariance(f, df, S, np.abs(t[:, None] - t[None, :]))
-        lam, U = np.linalg.eigh(0.5 * (R + R.T))
-        return cls(np.clip(lam, 0.0, None), U, info=dict(info or {}))
+        R = 0.5 * (R + R.T)
+        if not bias:
+            lam, U = np.linalg.eigh(R)
+            return cls(np.clip(lam, 0.0, None), U, info=dict(info or {}))
+        B = bias_basis(t, bias)
+        N = complement(B)
+        lam, V = np.linalg.eigh(N.T @ R @ N)
+        return cls(np.clip(lam, 0.0, None), N @ V, info=dict(info or {}), bias=int(bias),
+                   bias_basis=B, bias_RB=R @ B)
 
     @property
     def n(self) -> int:
-        return self.eigvals.size
+        """Samples."""
+        return self.eigvecs.shape[0]
+
+    def bias_operators(self) -> tuple[Float[np.ndarray, "n b"], Callable]:
+        """``(Sigma B, x -> Q x)`` at these levels, ``Q`` the precision with the bias profiled
+        (``bias.estimate``)."""
+        B = self.bias_basis if self.bias else np.zeros((self.n, 0))
+        RB = self.bias_RB if self.bias else B
+        U, var = self.eigvecs, self.variances()
+
+        def precision(x):
+            c = U.T @ x
+            return U @ (c / (var if c.ndim == 1 else var[:, None]))
+
+        return self.irregularity_scale * RB + self.sensor_std**2 * B, precision
 
     def variances(self) -> Float[np.ndarray, " n"]:
         """(n,) the noise variance along each eigenvector of R."""
@@ -270,6 +308,7 @@ class NoiseModel:
                 "sensor_std_std_m_s2": sd_sensor,
                 "irregularity_response_rms_m_s2": math.sqrt(
                     max(self.irregularity_scale * float(np.mean(self.eigvals)), 0.0)),
+                "bias_model": BIAS_MODELS[self.bias],
                 **self.info}
 
 
@@ -333,8 +372,12 @@ def noise_model_for(exp, *, wavelengths=DEFAULT_IRREGULARITY_WAVELENGTHS,
                                          sensor_car=exp.sensor_car,
                                          wavelengths=wavelengths, n_freq=n_freq,
                                          speed_range=(lo, hi))
+    if exp.filters:  # the record's irregularity response went through them too
+        S = S * np.abs(filter_response(exp.filters, f, exp.rate)) ** 2
     info = {"psd": "Chinese high-speed ballastless, vertical (paper Eq. 20)",
+            "filters": [flt.describe() for flt in exp.filters],
             "wavelengths_m": [float(w) for w in wavelengths],
             "speed_range_m_s": [float(lo), float(hi)],
             "band_hz": [float(f[0] - 0.5 * df), float(f[-1] + 0.5 * df)]}
-    return NoiseModel.from_spectrum(exp.record.elapsed, f, df, S, info=info)
+    return NoiseModel.from_spectrum(exp.record.elapsed, f, df, S, info=info,
+                                    bias=exp.bias_count)

@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..bias import BIAS_MODELS, bias_basis
+from ..bias import to_physical as bias_units
 from ..noise import ml_levels
 from .model import LEAD, TEMPLATE_AMPLITUDE
 from .refinement import FIT_ERROR, DetectionFit
@@ -21,7 +23,8 @@ from .refinement import FIT_ERROR, DetectionFit
 if TYPE_CHECKING:
     from .model import Line, ScanModel
 
-__all__ = ["Detection", "detect", "noise_levels", "TEMPLATE_ERROR", "MAX_DETECTIONS_PER_KM"]
+__all__ = ["Detection", "detect", "noise_levels", "line_bias", "TEMPLATE_ERROR",
+           "MAX_DETECTIONS_PER_KM"]
 
 MAX_DETECTIONS_PER_KM = 50  # the greedy detection stops there at the latest
 # How well a scaled template matches a settlement's response, relative: it misses the
@@ -78,24 +81,59 @@ def same(known: Detection, new: Detection, reach: float, threshold: float) -> bo
         <= known.error * math.sqrt(known.statistic) + math.sqrt(threshold))
 
 
-def noise_levels(model: ScanModel, line: Line, excluded=()):
-    """ML levels (irregularity scale, sensor variance) over non-overlapping windows whose
-    span meets none of ``excluded`` (the stretches where a detection's response is), pooled
-    per speed bin and eigenvector: memory B x n, whatever the record's length."""
-    n, U, x, y = model.n, model.U, line.x, line.y
-    c2, counts = np.zeros_like(model.lam), np.zeros_like(model.lam)
+def _clear_windows(model: ScanModel, line: Line, excluded):
+    """(first sample, noise bin) of each non-overlapping window whose span meets none of
+    ``excluded`` (the stretches where a detection's response is)."""
+    n, x = model.n, line.x
     for a, b in line.pieces:
         for k in range(a, b - n + 1, n):
             if any(x[k] <= e1 and x[k + n - 1] >= e0 for e0, e1 in excluded):
                 continue
-            bk = model.window_bins(line, k, k + n)[0]
-            c2[bk] += (U[bk].T @ y[k:k + n]) ** 2
-            counts[bk] += 1.0
+            yield k, int(model.window_bins(line, k, k + n)[0])
+
+
+def noise_levels(model: ScanModel, line: Line, excluded=()):
+    """ML levels (irregularity scale, sensor variance) over non-overlapping windows clear of
+    ``excluded`` (the stretches where a detection's response is), pooled per speed bin and
+    eigenvector: memory B x n, whatever the record's length."""
+    n, U, y = model.n, model.U, line.y
+    c2, counts = np.zeros_like(model.lam), np.zeros_like(model.lam)
+    for k, bk in _clear_windows(model, line, excluded):
+        c2[bk] += (U[bk].T @ y[k:k + n]) ** 2
+        counts[bk] += 1.0
     if not counts.any():
         raise ValueError(f"{line.record.source}: no settlement-free window left to estimate "
                          "the noise levels from")
     used = counts[:, 0] > 0
     return ml_levels(c2[used], model.lam[used], counts=counts[used])
+
+
+def line_bias(model: ScanModel, line: Line, levels, excluded=()) -> dict:
+    """The accelerometer's bias along the line (scan.json): in each non-overlapping window
+    clear of ``excluded``, the least-squares bias (at the window's middle) and drift, with
+    their standard deviations under the noise model at ``levels``; summarised over the
+    windows (median, least, greatest)."""
+    if not model.bias:
+        return {"model": "none"}
+    n, y = model.n, line.y
+    t = np.arange(n) / model.rate
+    B, T = bias_basis(t, model.bias), bias_units(t, model.bias)
+    values, stds = [], []
+    for k, bk in _clear_windows(model, line, excluded):
+        values.append(T @ (B.T @ y[k:k + n]))
+        C = levels[0] * model.bias_R[bk] + levels[1] * np.eye(model.bias)
+        stds.append(np.sqrt(np.diag(T @ C @ T)))
+    out = {"model": BIAS_MODELS[model.bias], "windows": len(values),
+           "description": "least squares in each settlement-free window; profiled out of the "
+                          "statistic and the fits"}
+    if not values:
+        return out
+    values, stds = np.array(values), np.array(stds)
+    for j, name in enumerate(("bias_m_s2", "drift_m_s3")[:model.bias]):
+        out[name] = {"median": float(np.median(values[:, j])), "min": float(values[:, j].min()),
+                     "max": float(values[:, j].max())}
+        out[f"{name}_std"] = float(np.median(stds[:, j]))
+    return out
 
 
 @dataclasses.dataclass(frozen=True)

@@ -21,11 +21,14 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec
 
+from ...acquisition import apply as apply_filters
+from ...acquisition import response as filter_response
 from ...dynamics import simulate
 from ...fixed_point import RESULTS
 from ...record import MAX_STEP_RATIO, Record
 from ...scenario import Scenario
 from ...settlement import CosineSettlement, UniformSettlement
+from ..bias import bias_basis, complement
 from ..noise import autocovariance, irregularity_response_psd, transfer_function
 
 if TYPE_CHECKING:
@@ -145,9 +148,17 @@ class ScanModel:
     spectra: list
     """Each noise bin's irregularity-response ``(f, df, S)``."""
     U: np.ndarray
-    """(B, n, n) the eigenvectors of each noise bin's window covariance R."""
+    """(B, n, n - bias) the eigenvectors of each noise bin's window covariance R restricted
+    to the complement of the bias terms (``jaxtrack.inference.bias``)."""
     lam: np.ndarray
-    """(B, n) their eigenvalues (m^2/s^4 at the PSD's published level)."""
+    """(B, n - bias) their eigenvalues (m^2/s^4 at the PSD's published level)."""
+    bias: int = 0
+    """The bias terms profiled out of every window (``bias.bias_count``)."""
+    acquisition: tuple = ()
+    """The acquisition's filters (``acquisition.Filter``): in the templates and the spectra."""
+    bias_R: np.ndarray | None = None
+    """(B, bias, bias) B' R B per noise bin, B the window's bias basis: the irregularity
+    response's share of the bias estimates' covariance."""
     seconds: float = 0.0
     """Wall time of the templates and spectra."""
 
@@ -167,7 +178,8 @@ class ScanModel:
         return self.bin_of(np.log(line.v[mid]))
 
     def filters(self, scale, sensor_var):
-        """(Sigma^-1 M (B, G, n), m' Sigma^-1 m (B, G)) at the noise levels given."""
+        """(Q M (B, G, n), m' Q m (B, G)) at the noise levels given, Q the precision with the
+        bias profiled (Sigma^-1 without bias terms)."""
         U, M = self.U, self.M
         var = scale * self.lam + sensor_var  # (B, n)
         Sinv_M = np.einsum("bij,bgj->bgi", U, np.einsum("bkj,bgk->bgj", U, M) / var[:, None, :])
@@ -196,7 +208,7 @@ class ScanModel:
 
     @classmethod
     def build(cls, line: Line, *, n, rate, reach, wavelengths, track, vehicle, contact,
-              sensor_offset, sensor_car, modes, dt) -> ScanModel:
+              sensor_offset, sensor_car, modes, dt, bias=0, filters=()) -> ScanModel:
         """The model for ``line``'s speeds: template bins ``SPEED_BIN`` wide, noise bins
         ``NOISE_SPEED_BIN`` wide over the range of its smoothed speed."""
         t0 = time.perf_counter()
@@ -230,14 +242,13 @@ class ScanModel:
                 "in parts whose speeds differ less, or give a longer track (Track.n_slabs)")
         parts = (tuple(float(s) for s in template_speeds), of_template, ranges,
                  tuple(float(w) for w in wavelengths), n, rate,
-                 track, vehicle, contact, float(sensor_offset), int(sensor_car), modes, float(dt))
-        try:
-            M, spectra, U, lam = _model_parts(*parts)
-        except TypeError:  # a traced or array-valued parameter: not hashable, not kept
-            M, spectra, U, lam = _model_parts.__wrapped__(*parts)
+                 track, vehicle, contact, float(sensor_offset), int(sensor_car), modes, float(dt),
+                 tuple(filters), int(bias))
+        M, spectra, U, lam, bias_R = _kept(_model_parts, *parts)
         return cls(track, vehicle, contact, float(sensor_offset), int(sensor_car), modes,
                    float(dt), np.asarray(wavelengths, float), n, rate, reach, (lo, hi),
                    template_speeds, speeds, of_template, ranges, M, spectra, U, lam,
+                   bias=int(bias), bias_R=bias_R, acquisition=tuple(filters),
                    seconds=time.perf_counter() - t0)
 
 
@@ -299,24 +310,57 @@ def _spectra(ranges, *, track, vehicle, contact, modes, sensor_offset, sensor_ca
             for r in ranges]
 
 
+def _kept(cached, *args):
+    """``cached(*args)``, computed afresh where an argument is not hashable (a traced or
+    array-valued parameter: not kept)."""
+    try:
+        return cached(*args)
+    except TypeError:
+        return cached.__wrapped__(*args)
+
+
 @functools.lru_cache(maxsize=4)
-def _model_parts(template_speeds, of_template, ranges, wavelengths, n, rate, track, vehicle,
-                 contact, sensor_offset, sensor_car, modes, dt):
+def _model_parts(*parts):
+    """For each of B noise bins (``_window_parts``' arguments, then the bias terms): its
+    templates and spectrum, its window covariance R restricted to the complement of the
+    bias terms in its eigenbasis (U (B, n, n - bias), lam (B, n - bias)) and B' R B (B,
+    bias, bias); kept for the next scan with the same arguments."""
+    *parts, bias = parts
+    M, spectra, columns = _kept(_window_parts, *parts)
+    n, rate = parts[4], parts[5]
+    Bb = bias_basis(np.arange(n) / rate, bias)
+    N = complement(Bb)
+    U, lam, bias_R = np.empty((len(columns), n, n - bias)), [], []
+    for b, column in enumerate(columns):  # one bin's R at a time: B n^2 at 2 kHz is large
+        R = _toeplitz(column)
+        lam_b, V = np.linalg.eigh(N.T @ R @ N if bias else R)
+        U[b] = N @ V if bias else V
+        lam.append(lam_b)
+        bias_R.append(Bb.T @ R @ Bb)
+    lam, bias_R = np.clip(np.stack(lam), 0.0, None), np.stack(bias_R)
+    for arr in (U, lam, bias_R):
+        arr.flags.writeable = False
+    return M, spectra, U, lam, bias_R
+
+
+@functools.lru_cache(maxsize=2)
+def _window_parts(template_speeds, of_template, ranges, wavelengths, n, rate, track, vehicle,
+                  contact, sensor_offset, sensor_car, modes, dt, filters):
     """For each of B noise bins: its templates (B, G, n: those of template bin
-    ``of_template[b]``, run at ``template_speeds``), its spectrum (over its speed range),
-    its window covariance R in its eigenbasis (U (B, n, n), lam (B, n)); kept for the next
-    scan with the same arguments."""
+    ``of_template[b]``, run at ``template_speeds``), its spectrum (over its speed range) and
+    its window covariance's first column (B, n: R is Toeplitz), whatever the bias model;
+    through the acquisition's ``filters``, as the record."""
     M = _templates(template_speeds, np.asarray(wavelengths), track=track, vehicle=vehicle,
                    contact=contact, sensor_offset=sensor_offset, sensor_car=sensor_car,
                    modes=modes, dt=dt, n=n, rate=rate, progress=None)
-    M = M[np.asarray(of_template)]
-    spectra = _spectra(ranges, track=track, vehicle=vehicle, contact=contact, modes=modes,
-                       sensor_offset=sensor_offset, sensor_car=sensor_car)
-    R = np.stack([_toeplitz(autocovariance(*sp, np.arange(n) / rate)) for sp in spectra])
-    lam, U = np.linalg.eigh(R)
-    for arr in (M, U, lam):
+    M = apply_filters(filters, M[np.asarray(of_template)], rate)
+    spectra = [(f, df, S * np.abs(filter_response(filters, f, rate)) ** 2) for f, df, S in
+               _spectra(ranges, track=track, vehicle=vehicle, contact=contact, modes=modes,
+                        sensor_offset=sensor_offset, sensor_car=sensor_car)]
+    columns = np.stack([autocovariance(*sp, np.arange(n) / rate) for sp in spectra])
+    for arr in (M, columns):
         arr.flags.writeable = False
-    return M, spectra, U, np.clip(lam, 0.0, None)
+    return M, spectra, columns
 
 
 def _toeplitz(column):

@@ -14,11 +14,13 @@ import numpy as np
 from jaxtyping import Float
 
 from ..._pytree import check_range
+from ...acquisition import Filter
 from ...contact import SmoothContact
 from ...dynamics import DEFAULT_DT
 from ...record import Record
 from ...track import Track
 from ...vehicle import AbstractVehicle, Vehicle
+from ..bias import DEFAULT_BIAS, bias_count
 from .calibration import (
     DEFAULT_CALIBRATION_KM,
     DEFAULT_FALSE_ALARM_RATE,
@@ -26,7 +28,7 @@ from .calibration import (
     exceedance,
     threshold,
 )
-from .detection import TEMPLATE_ERROR, detect, noise_levels
+from .detection import TEMPLATE_ERROR, detect, line_bias, noise_levels
 from .model import (
     DEFAULT_WAVELENGTHS,
     LEAD,
@@ -95,8 +97,8 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
          wavelengths: Sequence[float] = DEFAULT_WAVELENGTHS,
          false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
          calibration_km: int = DEFAULT_CALIBRATION_KM, profile: str = "cosine",
-         key: KeyLike | None = None, fit_detections: bool = True,
-         progress: Callable[[str], object] | None = print) -> ScanResult:
+         key: KeyLike | None = None, fit_detections: bool = True, bias: str = DEFAULT_BIAS,
+         filters: Sequence[Filter] = (), progress: Callable[[str], object] | None = print) -> ScanResult:
     """Scan ``record`` for settlements (see the module docstring).
 
     ``track`` is the model's segment (default ``Track(n_slabs=SCAN_SLABS)``, slabs
@@ -111,7 +113,11 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
     ``"cosine"``, ``"cosines:K"`` or ``"free"`` (nodal depths over twice the
     template's wavelength; the columns are its deepest depth, depth-weighted centre
     and twice its width at half depth) for the fits; ``fit_detections=False`` stops
-    after detection.
+    after detection. ``bias`` (``bias.BIAS_MODELS``): the accelerometer's bias
+    profiled out of every window's statistic and fit (default: a bias drifting linearly),
+    reported along the line (``info["bias"]``) and per fit (the rows' ``bias_*`` and
+    ``drift_*`` columns). ``filters`` (``acquisition.Filter``): the acquisition's, applied
+    to the templates, the noise spectra and the fits as the record had them.
 
     Args:
         record: a ``Record`` with ``position_m`` (uniformly sampled, any length).
@@ -128,6 +134,8 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
         profile: ``"cosine"``, ``"cosines:K"`` or ``"free"``.
         key: a JAX PRNG key for the calibration draws (default ``PRNGKey(0)``).
         fit_detections: fit each detection (False: detection only).
+        bias: the accelerometer's bias model.
+        filters: the acquisition's filters.
         progress: called with progress lines (None: silent).
 
     Returns:
@@ -152,6 +160,7 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
     wavelengths = np.asarray(wavelengths, float)
     check_range("wavelengths", wavelengths, 0.0, lo_open=True, unit="m")
     count = profile_count(profile)
+    bias_terms = bias_count(bias)
     _check_record(record)
     if not isinstance(vehicle, AbstractVehicle):
         raise ValueError(f"vehicle must be an AbstractVehicle (a Vehicle or a Train); got "
@@ -173,6 +182,11 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
     reach = LEAD + 0.5 * float(wavelengths.max()) + rear + TAIL
     rate = 1.0 / float(np.median(np.diff(t)))
     n = int(math.ceil(reach / v_lo * rate))
+    filters = tuple(filters)
+    for flt in filters:
+        if not isinstance(flt, Filter):
+            raise ValueError(f"filters must be acquisition.Filter objects; got {flt!r}")
+        flt.check_rate(rate)
     line = Line.of(record, n, v)
     for g0, g1 in line.gaps:
         say(f"scan: samples missing between t = {g0:.6g} s and {g1:.6g} s: skipped")
@@ -189,7 +203,7 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
     model = ScanModel.build(line, n=n, rate=rate, reach=reach, wavelengths=wavelengths,
                             track=track, vehicle=vehicle, contact=contact,
                             sensor_offset=sensor_offset, sensor_car=sensor_car, modes=modes,
-                            dt=dt)
+                            dt=dt, bias=bias_terms, filters=filters)
     say(f"scan: templates at {len(model.template_speeds)} speed(s) x {len(wavelengths)} "
         f"wavelengths, noise spectra at {model.n_bins}")
     say(f"scan: model parts in {model.seconds:.1f} s")
@@ -206,6 +220,7 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
     limit = threshold(km, false_alarm_rate)
     found = detect(model, line, levels, limit, say=say)
     timing = []
+    excluded = []
     if found.found:
         # where a detection's response is: its section, the vehicle over it, the ringing
         excluded = [(d.centre_m - 0.5 * d.wavelength_m,
@@ -228,6 +243,9 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
         row = {**d.row(), "false_alarm_probability": exceedance(km, d.statistic)}
         if d.fit is not None:
             row.update(fitted_columns(d.fit.result, d.fit.shift))
+            if d.fit.result.bias:  # the bias is the one at the fit window's mean time
+                k0 = d.fit.first
+                row["bias_at_s"] = float(np.mean(t[k0:k0 + np.size(d.fit.result.measured)]))
             # the fit places the settlement on the smoothed positions: their error at the
             # moment the leading wheelset passes its centre moves it as much
             at = float(motion.position_std(np.interp(row["centre_m"], x, t)))
@@ -257,6 +275,8 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
                           "correlation_samples": motion.correlation,
                           "knot_spacing_s": motion.spacing,
                           "largest_smoothing_m": float(np.max(np.abs(raw.position - x)))},
+            "bias": line_bias(model, line, levels, excluded),
+            "filters": [flt.describe() for flt in model.acquisition],
             "merged_peaks": merged,
             "seconds": {"templates_and_noise_spectra": model.seconds,
                         "detection_and_calibration": t_detect, "fits": t_fits,

@@ -18,6 +18,7 @@ import numpy as np
 
 from ...record import Record
 from ...settlement import CosineSettlement, FreeFormSettlement, SettlementSum
+from ..bias import BIAS_MODELS
 from ..noise import NoiseModel
 from .model import CENTRE
 
@@ -134,7 +135,8 @@ def fit_detection(model: ScanModel, record: Record, det: Detection, spectrum, pi
     # the scan's spectrum at this speed: the fit re-estimates its levels on the window
     noise = NoiseModel.from_spectrum(window.elapsed, *spectrum,
                                      info={"psd": "Chinese high-speed ballastless, vertical "
-                                                  "(paper Eq. 20)", "from": "scan"})
+                                                  "(paper Eq. 20)", "from": "scan"},
+                                     bias=exp.bias_count)
     amplitude = min(max(det.amplitude_mm * 1e-3, 1e-4), 0.05)
     if count == 0:
         # nodes over twice the template's wavelength: room for a settlement up to ~twice as
@@ -177,7 +179,8 @@ def window_experiment(model: ScanModel, record: Record, first: int, n: int, shif
     window = record.window(first + np.arange(n), shift, f"{record.source} from sample {first}")
     return Experiment.from_record(window, track=model.track, vehicle=model.vehicle,
                                   modes=model.modes, dt=model.dt, contact=model.contact,
-                                  sensor_offset=model.sensor_offset, sensor_car=model.sensor_car)
+                                  sensor_offset=model.sensor_offset, sensor_car=model.sensor_car,
+                                  bias=BIAS_MODELS[model.bias], filters=model.acquisition)
 
 
 def level(settlement):
@@ -248,5 +251,7 @@ def fitted_columns(result, shift):
         out.update(amplitude_mm=1e3 * p[3 * big], amplitude_mm_std=1e3 * sd[3 * big],
                    wavelength_m=p[3 * big + 1], wavelength_m_std=sd[3 * big + 1],
                    centre_m=p[3 * big + 2] + shift, centre_m_std=sd[3 * big + 2])
+    if isinstance(result.bias, dict):
+        out.update(result.bias)
     out["fit_converged"] = bool(result.converged)
     return {k: (float(v) if not isinstance(v, bool) else v) for k, v in out.items()}
