@@ -36,6 +36,8 @@ _MODULES = {
     "CosineProfile": "inference.profiles",
     "FreeProfile": "inference.profiles",
     "Filter": "acquisition",
+    "RecordMetadata": "metadata",
+    "read_metadata": "metadata",
     "Record": "record",
     "read_record": "record",
     "write_record": "record",
@@ -79,6 +81,7 @@ if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
     from .inference.scan import ScanResult, scan
     from .irregularity import Irregularity, IrregularitySum, sample_irregularity
     from .line import LineResult, simulate_line, synthesize_line
+    from .metadata import RecordMetadata, read_metadata
     from .modal import ModeCounts
     from .motion import Motion, smooth_motion
     from .record import Record, read_record, write_record
@@ -135,7 +138,9 @@ __all__ = [
     "FreeProfile",
     "Motion",
     "Record",
+    "RecordMetadata",
     "fit",
+    "read_metadata",
     "read_record",
     "smooth_motion",
     "synthesize",

@@ -325,8 +325,10 @@ def _is_free(profile):
     return isinstance(profile, FreeProfile)
 
 
-def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
-    """Write fit.json, profile.csv (free profiles) and the two PNGs into ``out``; the summary."""
+def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3",
+              metadata: list | None = None) -> dict:
+    """Write fit.json, profile.csv (free profiles) and the two PNGs into ``out``; the summary.
+    ``metadata``: each record's sidecar (``RecordMetadata.describe``; None where it has none)."""
     import csv
     import json
     import pathlib
@@ -337,6 +339,8 @@ def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3") -> di
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = fit_summary(result, exp, resolution=resolution, vehicle=vehicle)
+    if metadata is not None and any(m is not None for m in metadata):
+        summary["metadata"] = metadata[0] if len(metadata) == 1 else metadata
     if isinstance(result.profile, FreeProfile):
         with open(out / "profile.csv", "w", newline="") as fh:
             w = csv.writer(fh)
@@ -376,8 +380,10 @@ SCAN_COLUMNS = ("centre_m", "centre_m_std", "amplitude_mm", "amplitude_mm_std", 
                 "bias_m_s2", "bias_m_s2_std", "drift_m_s3", "drift_m_s3_std")
 
 
-def write_scan(out, result, record, *, resolution: str, vehicle: str = "crh3") -> dict:
-    """Write settlements.csv, scan.json and scan.png into ``out``; the summary."""
+def write_scan(out, result, record, *, resolution: str, vehicle: str = "crh3",
+               metadata: dict | None = None) -> dict:
+    """Write settlements.csv, scan.json and scan.png into ``out``; the summary. ``metadata``:
+    the record's sidecar (``RecordMetadata.describe``)."""
     import csv
     import json
     import pathlib
@@ -402,6 +408,7 @@ def write_scan(out, result, record, *, resolution: str, vehicle: str = "crh3") -
         "noise": result.noise_levels,
         "gaps_s": [list(g) for g in result.gaps],
         **result.info,
+        **({"metadata": metadata} if metadata is not None else {}),
     }
     (out / "scan.json").write_text(json.dumps(summary, indent=2) + "\n")
     plot_scan(result, record, out / "scan.png")

@@ -48,6 +48,12 @@ def main(argv=None, *, background_figures: bool = False) -> int:
         if argv and argv[0] == name:  # only the command that runs imports the library
             add_options(p)
     args = parser.parse_args(argv)
+    # which options the command line gave (not their defaults): a record's sidecar may state
+    # them too, and a disagreement is refused rather than either silently winning
+    chosen = sub.choices[args.command]
+    args.given = frozenset(
+        a.dest for a in chosen._actions
+        if any(arg == o or arg.startswith(o + "=") for o in a.option_strings for arg in argv))
     check_map_limit()
     enable_x64()
     enable_compilation_cache()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import pathlib
 import sys
@@ -149,9 +150,16 @@ def _cmd_fit(args) -> int:
     check_width = args.smooth_width_mm
     if not check_width > 0:
         raise ValueError(f"--smooth-width-mm must lie in (0, inf) mm; got {check_width:g}")
-    passes = []
+    if args.metadata is not None and len(args.record) > 1:
+        raise ValueError("--metadata describes one record; give each of several records its "
+                         "own sidecar (NAME.meta.json beside NAME.csv)")
+    passes, metadata, top = [], [], args
     for path in args.record:  # several records: passes over the same section, one settlement
+        args, meta = _with_metadata(top, path)
+        metadata.append(None if meta is None else meta.describe())
         record = _stated_positions(read_record(path, units=args.units), args)
+        if meta is not None:
+            meta.check_record(record)
         speed = None if args.speed_kmh is None else args.speed_kmh / KMH
         x0 = args.x0_m
         if record.position is None:
@@ -169,8 +177,8 @@ def _cmd_fit(args) -> int:
         passes.append(Experiment.from_record(
             record, speed=speed, x0=x0, track=track, vehicle=vehicle_of(args), modes=modes, dt=dt,
             contact=SmoothContact(1e-3 * args.smooth_width_mm),
-            sensor_offset=args.sensor_offset_m, band=band, bias=args.bias,
-            filters=_filters(args)))
+            sensor_offset=args.sensor_offset_m, sensor_car=args.sensor_car, band=band,
+            bias=args.bias, filters=_filters(args)))
     if args.window_m is None:  # what every pass covers
         window = (max(e.coverage[0] for e in passes), min(e.coverage[1] for e in passes))
     else:
@@ -207,7 +215,8 @@ def _cmd_fit(args) -> int:
     result = fit(exp, profile, noise=args.noise, start=start, method=args.method,
                  max_iter=args.max_iter, adam_steps=args.adam_steps, **basins)
 
-    summary = write_fit(args.out, result, exp, resolution=args.resolution, vehicle=args.vehicle)
+    summary = write_fit(args.out, result, exp, resolution=args.resolution, vehicle=args.vehicle,
+                        metadata=metadata)
     for key in ("amplitude_mm", "wavelength_m", "centre_m"):
         vals, stds = np.atleast_1d(summary[key]), np.atleast_1d(summary[key + "_std"])
         shown = ", ".join(f"{v:.6g}" + ("" if s is None else f" ± {s:.2g}")
@@ -238,17 +247,21 @@ def _cmd_scan(args) -> int:
     from ..summary import write_scan
 
     track, modes, dt = model_setup(args)
+    args, meta = _with_metadata(args, args.record)
     record = _stated_positions(read_record(args.record, units=args.units), args)
+    if meta is not None:
+        meta.check_record(record)
     print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s"
           + ("" if record.position is None else
              f", {record.position[0]:.6g} to {record.position[-1]:.6g} m"))
     result = scan(record, vehicle=vehicle_of(args), track=track, modes=modes, dt=dt,
                   contact=SmoothContact(1e-3 * args.smooth_width_mm),
-                  sensor_offset=args.sensor_offset_m,
+                  sensor_offset=args.sensor_offset_m, sensor_car=args.sensor_car,
                   false_alarm_rate=args.false_alarm_per_km, calibration_km=args.calibration_km,
                   profile=args.profile, key=jax.random.PRNGKey(args.seed),
                   bias=DEFAULT_BIAS if args.bias is None else args.bias, filters=_filters(args))
-    write_scan(args.out, result, record, resolution=args.resolution, vehicle=args.vehicle)
+    write_scan(args.out, result, record, resolution=args.resolution, vehicle=args.vehicle,
+               metadata=None if meta is None else meta.describe())
     km = result.info["length_km"]
     seconds = result.info["seconds"]["total"]
     print(f"{len(result.detections)} settlement(s) over {km:.3g} km (threshold: likelihood "
@@ -384,13 +397,53 @@ def _stated_positions(record, args):
 def _filters(args):
     from ..acquisition import parse_filter
 
-    return tuple(parse_filter(spec) for spec in args.filter or ())
+    stated = getattr(args, "acquisition", None)
+    return stated if stated is not None else tuple(parse_filter(s) for s in args.filter or ())
+
+
+def _with_metadata(args, path):
+    """``(args, metadata)``: the record's sidecar (``--metadata``, else ``NAME.meta.json``
+    beside it, if there is one) read, and what it states taken as the options it stands
+    for; an option the command line gave that disagrees with it is refused."""
+    from ..metadata import read_metadata, sidecar_of
+
+    given = getattr(args, "given", frozenset())
+    found = sidecar_of(path)
+    source = args.metadata if args.metadata is not None else (found if found.is_file() else None)
+    args = argparse.Namespace(**{**vars(args), "sensor_car": getattr(args, "sensor_car", 0)})
+    if source is None:
+        return args, None
+    meta = read_metadata(source)
+    for dest, option, value, field in (
+            ("units", "--units", meta.units, "units"),
+            ("position_error_m", "--position-error-m", meta.position_error_m,
+             "position_error_m"),
+            ("sensor_offset_m", "--sensor-offset-m", meta.sensor_offset_m, "sensor.offset_m"),
+            ("vehicle", "--vehicle", meta.vehicle, "vehicle")):
+        if value is None:
+            continue
+        if dest in given and getattr(args, dest) != value:
+            raise ValueError(f"{option} {getattr(args, dest)} disagrees with {meta.source}'s "
+                             f"{field} = {value}")
+        setattr(args, dest, value)
+    if meta.sensor_car is not None:
+        args.sensor_car = meta.sensor_car
+    if meta.filters:
+        if "filter" in given and _filters(args) != meta.filters:
+            raise ValueError(f"--filter {' --filter '.join(args.filter)} disagrees with "
+                             f"{meta.source}'s filters ({'; '.join(f.describe() for f in meta.filters)})")
+        args.acquisition = meta.filters
+    return args, meta
 
 
 def _add_sensor_args(p):
     from ..inference.bias import BIAS_MODELS
     from ..record import UNITS
 
+    p.add_argument("--metadata", default=None, metavar="JSON",
+                   help="the record's metadata (units, sample rate, filters, sensor position, "
+                        "position error, vehicle, line, direction, date; docs \"Record "
+                        "metadata\"); default: NAME.meta.json beside NAME.csv, if there is one")
     p.add_argument("--units", choices=UNITS, default=None,
                    help="the acceleration column's unit, m/s2 or g (9.80665 m/s^2; a "
                         "DC-coupled record's 1 g is a bias, see --bias): needed for a column "
