@@ -111,6 +111,11 @@ class Motion:
         """The same motion ``dx`` m further along (B-splines sum to one)."""
         return dataclasses.replace(self, coef=self.coef + dx)
 
+    def in_chainage(self, offset: float, scale: float) -> Motion:
+        """The motion of the positions ``offset + scale x`` (m): a linear map of the spline."""
+        return dataclasses.replace(self, coef=offset + scale * self.coef,
+                                   cov=scale**2 * self.cov, error=scale * self.error)
+
     def position_std(self, t: RealArrayLike) -> np.ndarray:
         """m, the smoothed position's standard deviation at ``t`` (s)."""
         b = self.basis(t)

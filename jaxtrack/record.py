@@ -23,7 +23,7 @@ from jaxtyping import Float
 from ._types import PathLike, RealArrayLike
 from .motion import Motion, smooth_motion
 
-__all__ = ["Record", "read_record", "read_trajectory", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
+__all__ = ["Record", "read_record", "read_trajectory", "read_position_log", "write_record", "REQUIRED_COLUMNS", "MIN_SAMPLES",
            "MAX_POSITION_DEVIATION", "MAX_STEP_RATIO", "ACC_COLUMNS", "UNITS", "STANDARD_GRAVITY"]
 
 REQUIRED_COLUMNS = ("time_s", "carbody_acc_m_s2")
@@ -98,8 +98,29 @@ class Record:
         if offset == 0.0 and scale == 1.0:
             return self
         error = None if self.position_error is None else scale * self.position_error
+        motion = None if self.motion is None else self.motion.in_chainage(offset, scale)
         return dataclasses.replace(self, position=offset + scale * self.position,
-                                   position_error=error, motion=None)
+                                   position_error=error, motion=motion)
+
+    def with_position_log(self, t: RealArrayLike, x: RealArrayLike, *,
+                          error: float | None = None, source: str = "positions") -> Record:
+        """This record with its positions from a separate log: fixes ``x`` (m) at times ``t``
+        (s, the record's clock) at their own rate (GNSS, an odometer: 1-10 Hz, with
+        dropouts), smoothed into one motion (``jaxtrack.motion``, ``error`` the fixes' stated
+        standard error or None), which the record then holds and follows."""
+        if self.position is not None:
+            raise ValueError(f"{self.source} has a position_m column of its own; a separate "
+                             f"position log ({source}) would stand beside it: give one")
+        t, x = np.asarray(t, float), np.asarray(x, float)
+        lo, hi = float(self.time[0]), float(self.time[-1])
+        if lo < t[0] or hi > t[-1]:
+            raise ValueError(f"{source} covers t = {t[0]:.6g} to {t[-1]:.6g} s; the samples of "
+                             f"{self.source} run from {lo:.6g} to {hi:.6g} s: the position log "
+                             "must span the record (same clock)")
+        motion = smooth_motion(t, x, error=error, source=source,
+                               unstated_limit=MAX_POSITION_DEVIATION)
+        return dataclasses.replace(self, position=motion.position(self.time),
+                                   position_error=error, motion=motion)
 
     def smoothed(self) -> Record:
         """This record with its positions replaced by its smoothed motion's (and holding it)."""
@@ -138,7 +159,7 @@ class Record:
             row = int(np.argmax(big))
             raise ValueError(
                 f"{self.source}: a gap in time_s: {steps[row]:.6g} s between rows {row + 2} and "
-                f"{row + 3} ({self.time[row]!r} s, {self.time[row + 1]!r} s), more than "
+                f"{row + 3} ({float(self.time[row])!r} s, {float(self.time[row + 1])!r} s), more than "
                 f"{MAX_STEP_RATIO:g} times the median step {typical:.6g} s ({int(big.sum())} "
                 "gap(s) in all); samples are missing there: fit the parts on either side as "
                 "separate records")
@@ -219,7 +240,7 @@ def _check_series(time, acc, position, source):
         bad = ~np.isfinite(arr)
         if bad.any():
             row = int(np.argmax(bad))
-            raise ValueError(f"{source}: {name} must be finite; row {row + 2} holds {arr[row]!r} "
+            raise ValueError(f"{source}: {name} must be finite; row {row + 2} holds {float(arr[row])!r} "
                              f"({int(bad.sum())} non-finite value(s) in all)")
     if time.size < MIN_SAMPLES:
         raise ValueError(f"{source}: too few samples: {time.size}; a record needs at least "
@@ -228,7 +249,7 @@ def _check_series(time, acc, position, source):
     if np.any(steps <= 0.0):
         row = int(np.argmax(steps <= 0.0)) + 1
         raise ValueError(f"{source}: time_s must be strictly increasing; row {row + 2} "
-                         f"({time[row]!r} s) does not follow row {row + 1} ({time[row - 1]!r} s)")
+                         f"({float(time[row])!r} s) does not follow row {row + 1} ({float(time[row - 1])!r} s)")
 
 
 def read_record(path: PathLike, units: str | None = None) -> Record:
@@ -281,8 +302,25 @@ def read_trajectory(path: PathLike) -> tuple[Float[np.ndarray, " n"], Float[np.n
         if bad.size:
             row = int(bad[0]) + 1
             raise ValueError(f"{source}: {name} must increase (the train runs forward); row "
-                             f"{row + 2} ({arr[row]!r}) does not pass row {row + 1} "
-                             f"({arr[row - 1]!r})")
+                             f"{row + 2} ({float(arr[row])!r}) does not pass row {row + 1} "
+                             f"({float(arr[row - 1])!r})")
+    return t, x
+
+
+def read_position_log(path: PathLike) -> tuple[Float[np.ndarray, " n"], Float[np.ndarray, " n"]]:
+    """``(t, x)``: a position log's CSV (``time_s``, ``position_m``: the leading wheelset's
+    fixes at the log's own rate), checked: at least four rows, finite, times increasing.
+    The positions are measurements, checked where they are smoothed (a jump of many
+    errors, running backwards)."""
+    cols, source = _read_columns(path, TRAJECTORY_COLUMNS, (), "position log")
+    t, x = np.asarray(cols["time_s"]), np.asarray(cols["position_m"])
+    if t.size < 4:
+        raise ValueError(f"{source}: a position log needs at least four fixes; got {t.size}")
+    bad = np.flatnonzero(np.diff(t) <= 0.0)
+    if bad.size:
+        row = int(bad[0]) + 1
+        raise ValueError(f"{source}: time_s must increase; row {row + 2} ({float(t[row])!r} s) does "
+                         f"not follow row {row + 1} ({float(t[row - 1])!r} s)")
     return t, x
 
 

@@ -136,3 +136,48 @@ def test_positions_in_chainage(tmp_path, capsys):
     write_record(path, rec)
     assert main(["scan", str(path), "--chainage-scale", "-1", "--out", str(tmp_path)]) == 2
     assert "chainage scale must lie in (0, inf); got -1.0" in capsys.readouterr().err
+
+
+def test_a_separate_position_log_with_a_dropout_gives_the_record_its_motion(tmp_path, capsys):
+    """A 500 Hz record without positions and a 10 Hz GNSS log of its run (0.5 m RMS, a 20 s
+    tunnel dropout) on the same clock: the record follows the log's smoothed motion,
+    within 0.5 m of the truth where there are fixes and within 3 standard deviations
+    throughout, less certain in the tunnel;
+    in chainage the motion moves with it. Refused: a log that does not span the record, a
+    record that has positions of its own, a log with times out of order (by the command
+    line too)."""
+    from jaxtrack.cli import main
+    from jaxtrack.record import read_position_log, write_record
+
+    t_log = np.arange(0.0, 60.0, 0.1)
+    keep = (t_log < 20.0) | (t_log > 40.0)
+    rng = np.random.default_rng(11)
+    fixes = true_position(t_log[keep]) + rng.normal(0.0, 0.5, keep.sum())
+    t = np.arange(5.0, 55.0, 0.002)
+    rec = Record(time=t, acc=np.zeros(t.size)).with_position_log(t_log[keep], fixes, error=0.5)
+    err = rec.position - true_position(t)
+    std = rec.motion.position_std(t)
+    fixed = (t < 20.0) | (t > 40.0)
+    assert np.max(np.abs(err[fixed])) < 0.5 and np.max(np.abs(err) / std) < 3.0
+    assert np.max(std[(t > 25) & (t < 35)]) > 2.0 * np.max(std[t < 15])
+    assert rec.smoothed_motion() is rec.motion and rec.position_error == 0.5
+    km = rec.in_chainage(10_000.0, 1.001)
+    np.testing.assert_allclose(km.smoothed_motion().position(t), 10_000.0 + 1.001 * rec.position,
+                               rtol=1e-12)
+    with pytest.raises(ValueError, match="covers t = 0 to 59.9 s; the samples of record run from "
+                                         "20 to 69.998 s: the position log must span"):
+        Record(time=t + 15.0, acc=np.zeros(t.size)).with_position_log(t_log[keep], fixes)
+    with pytest.raises(ValueError, match="has a position_m column of its own"):
+        rec.with_position_log(t_log[keep], fixes)
+    log = tmp_path / "gnss.csv"
+    log.write_text("time_s,position_m\n" + "".join(f"{a!r},{b!r}\n" for a, b in
+                                                   zip(t_log[keep].tolist(), fixes.tolist())))
+    t2, x2 = read_position_log(log)
+    np.testing.assert_array_equal(t2, t_log[keep])
+    log.write_text("time_s,position_m\n0,0\n0.2,1\n0.1,2\n0.3,3\n")
+    with pytest.raises(ValueError, match=r"time_s must increase; row 4 \(0.1 s\) does not follow"):
+        read_position_log(log)
+    path = tmp_path / "acc.csv"
+    write_record(path, Record(time=t[:500], acc=np.zeros(500)))
+    assert main(["scan", str(path), "--positions", str(log), "--out", str(tmp_path)]) == 2
+    assert "time_s must increase" in capsys.readouterr().err

@@ -384,8 +384,15 @@ def fit_args(p):
 
 def _stated_positions(record, args):
     """``record`` with the positions' error that ``--position-error-m`` states (m), in the
-    chainage that ``--chainage-offset-m`` / ``--chainage-scale`` give (scan)."""
-    if args.position_error_m is not None:
+    chainage that ``--chainage-offset-m`` / ``--chainage-scale`` give (scan); from the
+    separate log ``--positions`` gives, if it does."""
+    from ..record import read_position_log
+
+    log = getattr(args, "positions", None)
+    if log is not None:
+        record = record.with_position_log(*read_position_log(log), error=args.position_error_m,
+                                          source=pathlib.Path(log).name)
+    elif args.position_error_m is not None:
         if record.position is None:
             raise ValueError(f"--position-error-m: {record.source} has no position_m column")
         record = dataclasses.replace(record, position_error=args.position_error_m)
@@ -462,6 +469,11 @@ def _add_sensor_args(p):
 
 
 def _add_position_args(p, *, chainage=False):
+    p.add_argument("--positions", default=None, metavar="CSV",
+                   help="the record's positions as a separate log (time_s, position_m on the "
+                        "record's clock, at its own rate: GNSS or odometer fixes, 1-10 Hz, "
+                        "dropouts allowed), smoothed into the motion the record follows; for a "
+                        "record without position_m")
     p.add_argument("--position-error-m", type=float, default=None,
                    help="standard error of the record's position_m (m; GNSS or odometer, "
                         "e.g. 0.4): the positions are then smoothed as measurements with it, a "
