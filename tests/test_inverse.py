@@ -507,9 +507,9 @@ def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
     d = exp.as_pass()
     key = solvers.profile_arg(profile)
     losses, scales, as_given = fitting._grid_losses(P, (d,), profile=key)
-    y = np.asarray(exp.measured)
+    y = exp.project(np.asarray(exp.measured))  # as the fit compares: the bias terms out
     for p, loss, c, loss1 in zip(P, *(np.asarray(v) for v in (losses, scales, as_given))):
-        m = np.asarray(experiment.predict(d, profile.settlement(p)))
+        m = exp.project(np.asarray(experiment.predict(d, profile.settlement(p))))
         direct = [np.mean((k * m - y) ** 2) / np.mean(y**2) for k in (c, 1.05 * c, c / 1.05)]
         assert loss == pytest.approx(direct[0], rel=1e-9)
         assert direct[0] < min(direct[1:])
@@ -519,7 +519,7 @@ def test_levenberg_marquardt_and_lbfgs_reach_one_optimum():
     np.testing.assert_allclose(S[:, 0], np.asarray(P)[:, 0] * np.asarray(scales), rtol=1e-12)
     np.testing.assert_array_equal(S[:, 1:], np.asarray(P)[:, 1:])
     for q, loss in zip(S, exact):
-        m = np.asarray(experiment.predict(d, profile.settlement(jnp.asarray(q))))
+        m = exp.project(np.asarray(experiment.predict(d, profile.settlement(jnp.asarray(q)))))
         assert loss == pytest.approx(np.mean((m - y) ** 2) / np.mean(y**2), rel=1e-9)
 
 
