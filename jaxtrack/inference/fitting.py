@@ -223,8 +223,9 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
     than one forward-mode column per parameter and suits many parameters. It
     stops when the gradient's largest component (with respect to the
     unconstrained parameters) is below ``gtol``, or (LM) the Gauss-Newton
-    model predicts a decrease below ``ftol`` relative, or (L-BFGS) the loss has
-    changed by less than ``ftol`` (relative) ``patience`` iterations running, or (LM,
+    model predicts a decrease below ``ftol`` relative, or the loss has changed by less
+    than ``ftol`` (relative) ``patience`` iterations running (LM: while it predicts under
+    half a unit of chi^2 left), or (LM,
     when ``max_rejections`` is given) after that many rejected steps running, which
     counts as converged when the remaining predicted decrease is under half a unit of
     chi^2 (the optimum known to within a standard deviation);
@@ -332,7 +333,8 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
         lm = lm_minimise(
             theta, data, key, weigh=weigh, kappa=kappa, max_steps=lm_steps,
             gtol=0.0, ftol=ftol, say=say, phase="gls", history=history, at_theta=at_theta,
-            max_rejections=max_rejections, rough_tol=lambda phi: 0.5)  # it is chi^2 / 2
+            max_rejections=max_rejections, rough_tol=lambda phi: 0.5,  # it is chi^2 / 2
+            patience=patience)
         theta, residuals, at_theta = lm.theta, lm.residuals, lm.at_theta
         say(f"  GLS: objective {lm.trace[0]:.6g} -> {lm.trace[-1]:.6g} in {lm.steps} LM "
             f"steps ({lm.reason}): {profile.describe(profile.to_physical(theta))}")
@@ -558,7 +560,8 @@ def _fit_white(passes, profile, *, start, grid, method, screen, adam_steps, adam
                                   history=history, damping=START_DAMPING,
                                   max_rejections=max_rejections,
                                   # the loss at its optimum is the noise's: chi^2 / 2 = N / 2
-                                  rough_tol=lambda phi: phi / n_samples)
+                                  rough_tol=lambda phi: phi / n_samples,
+                                  patience=patience)
         theta, converged, reason, it = lm.theta, lm.converged, lm.reason, lm.steps
         at_theta = lm.at_theta
         raw, jacobians = lm.residuals, lm.jacobians_physical(profile)

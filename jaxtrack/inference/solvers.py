@@ -125,7 +125,7 @@ class LMResult:
 
 def lm_minimise(theta, passes, key, *, weigh, kappa, max_steps, gtol, ftol, say,
                          phase, history, damping=1e-3, at_theta=None,
-                         max_rejections=None, rough_tol=None) -> LMResult:
+                         max_rejections=None, rough_tol=None, patience=3) -> LMResult:
     """Minimise 0.5 |weigh(r_1(theta), ..., r_K(theta))|^2 + kappa penalty(theta) (``weigh``
     takes every pass's residual, or Jacobian, and returns them weighed as one:
     ``covariance.per_pass``, ``covariance.jointly``), convergence-
@@ -146,7 +146,13 @@ def lm_minimise(theta, passes, key, *, weigh, kappa, max_steps, gtol, ftol, say,
     step realised in half. ``max_rejections`` rejected steps running (if given) stop
     it; that counts as converged when the undamped step's predicted decrease is at most
     ``rough_tol(phi)``: the objective's change that is chi^2 / 2 = 0.5, an optimum known to
-    within a standard deviation (None: never). ``at_theta``: ``jacobian``'s output at
+    within a standard deviation (None: never). It also stops, converged, when ``patience``
+    accepted steps running each lowered the objective by less than ``ftol`` relative
+    while the undamped step predicts at most ``rough_tol(phi)`` (given rough_tol): on the
+    free-form two-bump twin the undamped Gauss-Newton step overshoots a curved valley, so
+    Marquardt's damping cycles and the objective creeps (1e-6 relative in 36 steps, the
+    profile's peak by 0.005 mm) until the undamped prediction, 12 times ftol when the
+    creep began, reaches ftol. ``at_theta``: ``jacobian``'s output at
     ``theta`` if known (an earlier stage ended there: its ``LMResult.at_theta``), which
     saves one evaluation."""
     profile = unwrap_profile(key)
@@ -170,7 +176,7 @@ def lm_minimise(theta, passes, key, *, weigh, kappa, max_steps, gtol, ftol, say,
     phi, g, H, raw = evaluate(theta, at_theta)
     if not math.isfinite(phi):
         raise FloatingPointError(f"the {phase} objective is non-finite at the start")
-    lam, trace, steps, rejected = damping, [phi], 0, 0
+    lam, trace, steps, rejected, creeping = damping, [phi], 0, 0, 0
     converged, reason = False, f"{max_steps} steps reached"
     while True:
         gmax = float(np.max(np.abs(g)))
@@ -183,6 +189,11 @@ def lm_minimise(theta, passes, key, *, weigh, kappa, max_steps, gtol, ftol, say,
             break
         if 0.0 <= pred <= ftol * abs(phi):
             converged, reason = True, f"predicted decrease <= ftol ({ftol:g})"
+            break
+        if creeping >= patience and rough_tol is not None and 0.0 <= pred <= rough_tol(phi):
+            converged = True
+            reason = (f"{creeping} steps running lowered the objective by < ftol ({ftol:g}), "
+                      f"predicted decrease {pred:.3g}")
             break
         if steps >= max_steps:
             break
@@ -199,6 +210,7 @@ def lm_minimise(theta, passes, key, *, weigh, kappa, max_steps, gtol, ftol, say,
                 # damping that shortens a Marquardt-scaled step about as much
                 lam = max(4.0 * lam, 1.0 / t - 1.0) * 3.0  # /3 on acceptance below
         if math.isfinite(trial[0]) and trial[0] < phi:
+            creeping = creeping + 1 if phi - trial[0] < ftol * abs(phi) else 0
             theta = theta + step
             phi, g, H, raw = trial
             trace.append(phi)
@@ -206,7 +218,7 @@ def lm_minimise(theta, passes, key, *, weigh, kappa, max_steps, gtol, ftol, say,
             rejected = 0
         else:
             lam *= 16.0
-            rejected += 1
+            rejected, creeping = rejected + 1, 0
             if max_rejections is not None and rejected >= max_rejections:
                 converged = rough_tol is not None and 0.0 <= pred <= rough_tol(phi)
                 reason = (f"{rejected} damped steps running did not lower the objective "
