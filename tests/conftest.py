@@ -10,8 +10,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 # optimisation level 0 XLA compiles them in about half the time and runs them at about half
 # the speed (test_dynamics: 42 -> 24 s compiling; a paper-resolution run 0.55 -> 1.0 s); the
 # results agree with the default's to round-off (1e-11 relative on the paper's run), so every
-# check means what it meant. Benchmarks, notebooks as committed, and users run at XLA's
-# default; JAXTRACK_TEST_XLA_OPT=default runs the suite there too. Set before anything
+# check means what it meant. Benchmarks, notebooks as committed, users and the tests marked
+# ``optimised`` (below) run at XLA's default; JAXTRACK_TEST_XLA_OPT=default runs the suite there too. Set before anything
 # starts XLA's backend, and inherited by the suite's subprocesses (notebook kernels, CLI runs).
 if os.environ.get("JAXTRACK_TEST_XLA_OPT", "0") != "default" and \
         "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
@@ -22,6 +22,12 @@ if os.environ.get("JAXTRACK_TEST_XLA_OPT", "0") != "default" and \
 if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                                " --xla_cpu_multi_thread_eigen=false").strip()
+
+import json  # noqa: E402
+import pathlib  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -76,6 +82,48 @@ def _map_limit():
 
 _LIMIT = _map_limit()
 _START = pytest.StashKey[tuple]()
+
+
+# A test marked ``optimised`` runs many times what it compiles: the free-form scan's fits
+# evaluate a Jacobian of some 30 columns over a window a dozen times, and at level 0 its scan
+# took 1.66x as long as at XLA's default (211 s against 127 s alone, 2 cores; synth-then-scan
+# 173 / 137 s, the two-pass fit 166 / 125 s, the two-bump free-form fit 84 / 62 s) while its
+# compile-bound neighbours take half as long (the two-channel fit: 97 s either way). It runs in a pytest process of its own at XLA's
+# default, whose outcome is the test's; its compilations are added to this worker's counts.
+_CHILD = "JAXTRACK_TEST_CHILD"
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem):
+    if pyfuncitem.get_closest_marker("optimised") is None or os.environ.get(_CHILD):
+        return None
+    report = pathlib.Path(tempfile.gettempdir()) / f"jaxtrack-test-child-{os.getpid()}.json"
+    flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split()
+                     if "xla_backend_optimization_level" not in f)
+    env = {**os.environ, _CHILD: str(report), "JAXTRACK_TEST_XLA_OPT": "default",
+           "XLA_FLAGS": flags}
+    root = pyfuncitem.config.rootpath
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p",
+                          "no:cacheprovider", "-o", "addopts=-p no:jaxtyping",
+                          pyfuncitem.nodeid], cwd=root, env=env, capture_output=True,
+                         text=True)
+    try:
+        child = json.loads(report.read_text())
+        report.unlink()
+        _compiled["n"] += child["n"]
+        _compiled["s"] += child["s"]
+    except (OSError, ValueError, KeyError):
+        pass
+    if run.returncode != 0:
+        pytest.fail(f"in its own process at XLA's default optimisation (exit {run.returncode}):"
+                    f"\n{run.stdout[-12000:]}\n{run.stderr[-4000:]}", pytrace=False)
+    return True
+
+
+def pytest_sessionfinish(session):
+    if os.environ.get(_CHILD):
+        with open(os.environ[_CHILD], "w") as fh:
+            json.dump({"n": _compiled["n"], "s": _compiled["s"]}, fh)
 
 
 # The files that take longest, longest first (seconds of a clean-clone run at the level-0

@@ -76,6 +76,7 @@ def test_a_braking_record_is_fitted_as_measured():
 
 
 @pytest.mark.slow
+@pytest.mark.optimised
 def test_free_form_fit_recovers_two_bumps(tmp_path):
     truth = jt.SettlementSum((jt.CosineSettlement(0.008, 8.0, 34.0),
                               jt.CosineSettlement(0.005, 10.0, 44.0)))

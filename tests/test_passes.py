@@ -148,6 +148,7 @@ def test_a_fit_refuses_a_noise_model_of_other_passes():
 
 
 @pytest.mark.slow
+@pytest.mark.optimised
 def test_two_passes_over_one_irregularity_are_fitted_under_one_likelihood():
     """Two twin records at 300 and 330 km/h over one draw of the irregularity, fitted with
     the default noise model: one model of both passes (one irregularity level, one sensor

@@ -199,6 +199,7 @@ def test_a_record_without_measurable_sensor_noise_is_refused():
 
 
 @pytest.mark.slow
+@pytest.mark.optimised
 def test_synth_then_scan_finds_and_sizes_every_settlement_on_a_line(tmp_path, capsys,
                                                                       monkeypatch):
     """Through the CLI: ``synth --line-m`` makes 450 m of line at the coarse preset with two

@@ -41,6 +41,7 @@ def test_free_form_summary_and_its_standard_deviations():
 
 
 @pytest.mark.slow
+@pytest.mark.optimised
 def test_a_free_form_scan_sizes_a_settlement():
     """``profile="free"`` on 300 m of line at the coarse preset (one 9 mm / 14 m cosine,
     random irregularity, 5 % noise, braking): one detection there, its deepest depth,

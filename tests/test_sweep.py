@@ -59,6 +59,7 @@ def test_chunked_equals_unchunked(small):
             np.testing.assert_allclose(other.metrics[name], small.metrics[name], rtol=1e-7)
 
 
+@pytest.mark.slow
 def test_sharded_over_four_host_devices_equals_one(small):
     script = (
         "import jax, json; jax.config.update('jax_enable_x64', True)\n"
@@ -67,7 +68,9 @@ def test_sharded_over_four_host_devices_equals_one(small):
         f"r = sweep({AMPS}, {WAVES}, {SPEEDS}, chunk_size=3, progress=None, x0=60.0, duration=0.06)\n"
         "print(json.dumps({k: v.tolist() for k, v in r.metrics.items()}))\n"
     )
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    # the suite's own flags (tests/conftest.py) kept: its fast compile and one XLA thread
+    env = dict(os.environ, XLA_FLAGS=os.environ.get("XLA_FLAGS", "") +
+               " --xla_force_host_platform_device_count=4")
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
                          check=True).stdout.strip().splitlines()[-1]
     sharded = json.loads(out)
