@@ -11,8 +11,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 # the speed (test_dynamics: 42 -> 24 s compiling; a paper-resolution run 0.55 -> 1.0 s); the
 # results agree with the default's to round-off (1e-11 relative on the paper's run), so every
 # check means what it meant. Benchmarks, notebooks as committed, users and the tests marked
-# ``optimised`` (below) run at XLA's default; JAXTRACK_TEST_XLA_OPT=default runs the suite there too. Set before anything
-# starts XLA's backend, and inherited by the suite's subprocesses (notebook kernels, CLI runs).
+# ``optimised`` (below) run at XLA's default; JAXTRACK_TEST_XLA_OPT=default runs the suite
+# there too. Set before anything starts XLA's backend, and inherited by the suite's
+# subprocesses (notebook kernels, CLI runs).
 if os.environ.get("JAXTRACK_TEST_XLA_OPT", "0") != "default" and \
         "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
@@ -88,8 +89,9 @@ _START = pytest.StashKey[tuple]()
 # evaluate a Jacobian of some 30 columns over a window a dozen times, and at level 0 its scan
 # took 1.66x as long as at XLA's default (211 s against 127 s alone, 2 cores; synth-then-scan
 # 173 / 137 s, the two-pass fit 166 / 125 s, the two-bump free-form fit 84 / 62 s) while its
-# compile-bound neighbours take half as long (the two-channel fit: 97 s either way). It runs in a pytest process of its own at XLA's
-# default, whose outcome is the test's; its compilations are added to this worker's counts.
+# compile-bound neighbours take half as long (the two-channel fit: 97 s either way). It runs
+# in a pytest process of its own at XLA's default, whose outcome is the test's; its
+# compilations are added to this worker's counts.
 _CHILD = "JAXTRACK_TEST_CHILD"
 
 
@@ -129,10 +131,10 @@ def pytest_sessionfinish(session):
 # The files that take longest, longest first (seconds of a clean-clone run at the level-0
 # compile, 2 cores: the notebooks ~470, the free-form scan ~190 (alone) with one GLS round, the
 # other scans ~300, the inverse solver's ~400, the gradients' ~300, the channels' and the
-# passes' ~200 each, ...). The xdist workers
-# take whole files in collection order (--no-loadscope-reorder; xdist's own order, by the
-# number of tests, started the notebooks and the scans last, and one worker ran them alone
-# while the other idled): the longest first, so that the short ones even out the end.
+# passes' ~200 each, ...). The xdist workers take whole files in collection order
+# (--no-loadscope-reorder; xdist's own order, by the number of tests, started the notebooks
+# and the scans last, and one worker ran them alone while the other idled): the longest
+# first, so that the short ones even out the end.
 HEAVY_FIRST = ("test_notebooks.py", "test_inverse.py", "test_scan_free_form.py",
                "test_scan.py", "test_gradients.py", "test_channels.py", "test_noise.py",
                "test_passes.py", "test_scenario.py", "test_cli.py", "test_sweep.py",
