@@ -22,8 +22,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._pytree import pytree_dataclass
 from .dynamics import DEFAULT_DT, Model, initial_state
 from .integrator import zhai_stability_limit
+from .settlement import UniformSettlement
 
 if TYPE_CHECKING:
     from .modal import ModeCounts
@@ -89,6 +91,56 @@ def _check_file(scenario, X0, modes):
     return where / f"time-step-{h.hexdigest()[:32]}.json"
 
 
+@pytree_dataclass
+class _AtRest:
+    """What the model linearised at t = 0 reads of its settlement and irregularity: the
+    settlement at the track's two ends (its end line), the tensionless springs' offsets
+    and the rail irregularity under each wheel."""
+
+    ends: Float[Array, " 2"]
+    offsets: Float[Array, " Mc"]
+    under_wheels: Float[Array, " n_wheels"]
+
+
+def _at_rest(scenario):
+    """``(scenario, at_rest)``: the scenario with a level subgrade, a smooth rail and its
+    values as strongly typed arrays, and what the linearised model reads of the profiles
+    it no longer holds.
+
+    The check's programs then depend on the track family and layout, the vehicle, the
+    laws and the modal resolution alone, not on the structure of a settlement profile (a
+    cosine, a sum of them, free-form nodes) or of an irregularity: a fit or a scan that
+    tries many profiles on one track compiles one check, not one per profile.
+    """
+    level = scenario.replace(settlement=UniformSettlement(0.0), irregularity=None)
+    as_array = functools.partial(jnp.asarray, dtype=jnp.result_type(float))
+    return jax.tree.map(as_array, (level, _profiles_at_rest(scenario)))
+
+
+@jax.jit
+def _profiles_at_rest(scenario):
+    """``_AtRest`` of ``scenario``: a small program per profile structure, where evaluating
+    the profiles op by op compiled a dozen."""
+    track, settlement, rail = scenario.track, scenario.settlement, scenario.irregularity
+    xw = scenario.x0 + jnp.asarray(scenario.vehicle.wheel_offsets())
+    return _AtRest(ends=jnp.stack([settlement(jnp.asarray(track.x_start)),
+                                   settlement(jnp.asarray(track.x_end))]),
+                   offsets=track.contact_offsets(settlement, track.end_line(settlement)),
+                   under_wheels=jnp.zeros_like(xw) if rail is None else rail(xw))
+
+
+def _model(level, at_rest, modes):
+    """The ``Model`` of ``level`` with the end line, spring offsets and irregularity of
+    ``at_rest``: the same accelerations at t = 0 as the scenario ``_at_rest`` was given."""
+    model = Model(level, modes, DEFAULT_DT)
+    track = level.track
+    ends = jnp.asarray([track.x_start, track.x_end])
+    model.line = track.end_line(lambda x: jnp.interp(x, ends, at_rest.ends))
+    model.z0 = at_rest.offsets
+    model.irregularity_at = lambda x: at_rest.under_wheels
+    return model
+
+
 def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
                     X0: Float[Array, " n_state"] | None = None) -> tuple[float, float, float]:
     """Refuse a ``dt`` past the integrator's stability limit for the linearised model.
@@ -117,14 +169,16 @@ def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
     scenario = scenario.replace(hertz=scenario.wheel_rail)
     if X0 is None:
         X0, _ = initial_state(scenario, modes=modes, condensed=True)
-    path = _check_file(scenario, X0, modes)
+    level, at_rest = _at_rest(scenario)
+    X0 = jnp.asarray(X0, dtype=jnp.result_type(float))
+    path = _check_file((level, at_rest), X0, modes)
     try:
         found = json.loads(path.read_text()) if path is not None else None
         w_max, zeta = float(found["w_max_rad_s"]), float(found["zeta"])
     except (OSError, ValueError, KeyError, TypeError):
         found = None
     if found is None:
-        w_max, zeta = _highest_frequency(scenario, X0, modes)
+        w_max, zeta = _highest_frequency(level, at_rest, X0, modes)
         if path is not None:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -141,12 +195,12 @@ def check_time_step(scenario: Scenario, *, modes: ModeCounts, dt: float,
     return w_max, zeta, limit / w_max
 
 
-def _highest_frequency(scenario, X0, modes):
+def _highest_frequency(level, at_rest, X0, modes):
     """(w_max, zeta) of the model linearised at ``X0``: Lanczos, else the dense way."""
     w2, c_top, residual = (float(v) for v in _top_mode(
-        scenario, X0, modes=modes, steps=min(LANCZOS_STEPS, int(np.size(X0)))))
+        level, at_rest, X0, modes=modes, steps=min(LANCZOS_STEPS, int(np.size(X0)))))
     if not residual <= LANCZOS_TOL * abs(w2):  # not converged (or NaN): the dense way
-        K, C, m, _ = linearised(scenario, X0, modes=modes)
+        K, C, m, _ = _linearised(level, at_rest, X0, modes=modes)
         K, C, m = np.asarray(K), np.asarray(C), np.asarray(m)
         s = 1.0 / np.sqrt(m)
         Ks = s[:, None] * K * s[None, :]
@@ -165,7 +219,7 @@ LANCZOS_TOL = 1e-8
 
 
 @functools.partial(jax.jit, static_argnames=("modes", "steps"))
-def _top_mode(scenario, X0, *, modes, steps):
+def _top_mode(level, at_rest, X0, *, modes, steps):
     """``(w2, c, residual)``: the highest mode of the model linearised at ``X0`` (the
     symmetric part of M^-1/2 K M^-1/2, as ``check_time_step`` takes it), its damping
     u' M^-1/2 C M^-1/2 u, and the top Ritz pair's residual after ``steps`` Lanczos steps
@@ -174,7 +228,7 @@ def _top_mode(scenario, X0, *, modes, steps):
     Every product with the stiffness is a JVP and its transpose at ``X0``, so no
     Jacobian is formed: some 10 ms for the paper's model against 25 ms for the Jacobians
     and 15 ms for ``_highest_mode`` on them, which a plain ``simulate`` paid every call."""
-    model = Model(scenario, modes, DEFAULT_DT)
+    model = _model(level, at_rest, modes)
     V0 = jnp.zeros_like(X0)
     m = model.mass_vector()
     root, inv_root = jnp.sqrt(m), 1.0 / jnp.sqrt(m)
@@ -243,16 +297,22 @@ def _highest_mode(A, tol=1e-13, check_every=10):
     raise AssertionError("unreachable: the last step returns")
 
 
-@functools.partial(jax.jit, static_argnames=("modes",))
 def linearised(scenario, X0, *, modes):
     """``K, C, m, B`` of the model linearised at ``X0`` (vehicle standing at x0):
     m x'' + C x' + K x = B r, r (n_wheels,) m an extra rail irregularity under each wheel."""
-    model = Model(scenario, modes, DEFAULT_DT)
+    level, at_rest = _at_rest(scenario)
+    return _linearised(level, at_rest, jnp.asarray(X0, dtype=jnp.result_type(float)),
+                       modes=modes)
+
+
+@functools.partial(jax.jit, static_argnames=("modes",))
+def _linearised(level, at_rest, X0, *, modes):
+    model = _model(level, at_rest, modes)
     V0 = jnp.zeros_like(X0)
     m = model.mass_vector()
     KX = jax.jacfwd(lambda X: model.accel(X, V0, 0)[0])(X0)
     CV = jax.jacfwd(lambda V: model.accel(X0, V, 0)[0])(V0)
-    r0 = jnp.zeros(scenario.vehicle.n_wheels)
+    r0 = jnp.zeros(level.vehicle.n_wheels)
     BR = jax.jacfwd(lambda r: model.accel(X0, V0, 0, r)[0])(r0)
     return -m[:, None] * KX, -m[:, None] * CV, m, m[:, None] * BR
 

@@ -167,13 +167,59 @@ def test_the_time_step_check_s_top_mode_is_the_dense_linearisation_s(monkeypatch
     assert zeta == pytest.approx(zeta_ref, rel=1e-6)
     assert dt_max == pytest.approx(zhai_stability_limit(zeta_ref) / w_ref, rel=1e-6)
     # and it is the Lanczos result, converged, not the dense fallback's
-    w2, _, residual = (float(v) for v in _top_mode(scenario, X0, modes=modes, steps=80))
+    level, at_rest = stability._at_rest(scenario)
+    w2, _, residual = (float(v) for v in _top_mode(level, at_rest, X0, modes=modes, steps=80))
     assert residual <= 1e-8 * w2 and w2 == pytest.approx(lam[-1], rel=1e-10)
     monkeypatch.setattr(stability, "LANCZOS_STEPS", 3)
-    w2, _, residual = (float(v) for v in _top_mode(scenario, X0, modes=modes, steps=3))
+    w2, _, residual = (float(v) for v in _top_mode(level, at_rest, X0, modes=modes, steps=3))
     assert residual > 1e-8 * w2
     again = check_time_step(scenario, modes=modes, dt=1e-4, X0=X0)
     np.testing.assert_allclose(again, (w_max, zeta, dt_max), rtol=1e-8)
+
+
+def test_the_time_step_check_compiles_once_per_track_and_vehicle():
+    """The check's model keeps of the settlement and the irregularity only what the model
+    at t = 0 reads of them (the end line, the subgrade springs' offsets, the rail under the
+    wheels): its accelerations and their derivatives along random state and velocity
+    directions are the full model's, for a sum of cosines with a random irregularity and
+    a free-form profile alike, and the check compiles no new program for a profile of
+    another structure."""
+    from jaxtrack import stability
+    from jaxtrack.dynamics import DEFAULT_DT, Model, initial_state
+
+    modes = TRACK.default_modes()
+
+    @jax.jit
+    def both(scenarios, X0, dX):
+        def derivatives(model):
+            def accel(X, V):
+                return model.accel(X, V, 0)[0]
+
+            return (accel(X0, dX), jax.jvp(lambda X: accel(X, dX), (X0,), (dX,))[1],
+                    jax.jvp(lambda V: accel(X0, V), (dX,), (dX,))[1])
+
+        return [[derivatives(m) for m in (Model(s, modes, DEFAULT_DT),
+                                          stability._model(*stability._at_rest(s), modes))]
+                for s in scenarios]
+
+    settled = jt.Scenario(TRACK, VEHICLE, SETTLED)
+    stability.check_time_step(settled, modes=modes, dt=1e-4)
+    programs = stability._top_mode._cache_size()
+    # any state will do; the settled one (compiled for the check above) has contact lost
+    # over the basin and wheels seated on the rail
+    X0, _ = initial_state(settled.replace(hertz=settled.wheel_rail), modes=modes,
+                          condensed=True)
+    dX = 1e-4 * jax.random.normal(jax.random.PRNGKey(4), X0.shape)
+    rail = jt.sample_irregularity(jax.random.PRNGKey(3), TRACK.x_start, TRACK.x_end)
+    two = jt.SettlementSum((SETTLED, jt.CosineSettlement(0.004, 8.0, 95.0)))
+    free = jt.FreeFormSettlement(jnp.linspace(0.002, 0.012, 7), start=55.0, stop=85.0)
+    scenarios = [settled.replace(settlement=two, irregularity=rail, hertz=settled.wheel_rail),
+                 settled.replace(settlement=free, hertz=settled.wheel_rail)]
+    for scenario, (full, canonical) in zip(scenarios, both(scenarios, X0, dX)):
+        for want, got in zip(full, canonical):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+        stability.check_time_step(scenario, modes=modes, dt=1e-4, X0=X0)
+    assert stability._top_mode._cache_size() == programs
 
 
 def test_a_remembered_time_step_check_is_the_check(tmp_path, monkeypatch):
