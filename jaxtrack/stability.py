@@ -305,7 +305,10 @@ def linearised(scenario, X0, *, modes):
                        modes=modes)
 
 
-@functools.partial(jax.jit, static_argnames=("modes",))
+# Three dense Jacobians, formed once per noise model: XLA's quickest compile (1.5 s where
+# its default took 2.5 s, the paper's model) for a run 40 ms slower (70 ms)
+@functools.partial(jax.jit, static_argnames=("modes",),
+                   compiler_options={"xla_backend_optimization_level": 0})
 def _linearised(level, at_rest, X0, *, modes):
     model = _model(level, at_rest, modes)
     V0 = jnp.zeros_like(X0)
