@@ -30,7 +30,9 @@ lines above its header row (``read_header_block``)::
     # line: Beijing-Shanghai
     time_s,carbody_acc,position_m
 
-A record with both a header block and a sidecar is refused (one place states it).
+A Parquet record (``jaxtrack.parquet``) states them in its file metadata instead, as one
+JSON object under the key ``jaxtrack.metadata``. A record with both a header block (or
+file metadata) and a sidecar is refused (one place states it).
 
 Every field may be left out. ``units``, ``filters``, ``sensor``, ``channels``,
 ``position_error_m``, ``position_drift_m``, ``odometer_scale_error`` and ``vehicle`` are
@@ -210,7 +212,8 @@ def read_header_block(path: PathLike) -> RecordMetadata | None:
     """The metadata a record CSV states in a header block: ``#`` lines above its header row,
     one field each, ``# name: value`` (the value as JSON, or as text where it is not JSON:
     ``# units: g``, ``# filters: [{"kind": "highpass", "cutoff_hz": 0.5}]``), the fields
-    of a sidecar. None when the CSV has no such lines.
+    of a sidecar. None when the CSV has no such lines. A Parquet record states them in its
+    file metadata instead (``parquet.METADATA_KEY``, a sidecar's JSON object).
 
     Args:
         path: the record CSV.
@@ -220,7 +223,13 @@ def read_header_block(path: PathLike) -> RecordMetadata | None:
         without ``name:``, a field given twice, and everything a sidecar refuses raise
         ``ValueError`` naming the row.
     """
+    from . import parquet
+
     path = pathlib.Path(path)
+    if parquet.is_parquet(path):
+        data = parquet.file_metadata(path) if path.is_file() else None
+        return None if data is None else _parse(
+            data, f"{path.name} (file metadata {parquet.METADATA_KEY.decode()})")
     source = f"{path.name} (header block)"
     try:
         with open(path, encoding="utf-8-sig") as fh:

@@ -1,4 +1,5 @@
-"""Measured car-body acceleration records: the CSV format, its checks, speed and start position.
+"""Measured car-body acceleration records: the CSV format (or Parquet, ``jaxtrack.parquet``),
+its checks, speed and start position.
 
 A record is what an accelerometer on the car body gives as the train passes a
 suspected settlement: ``time_s`` and ``carbody_acc_m_s2`` (vertical, positive
@@ -17,12 +18,14 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 import pathlib
 
 import numpy as np
 from jaxtyping import Float
 
+from . import parquet
 from ._types import PathLike, RealArrayLike
 from .motion import Motion, smooth_motion
 
@@ -308,10 +311,11 @@ def _check_series(time, acc, position, source, first_row=2):
 
 def read_record(path: PathLike, units: str | None = None,
                 channels: tuple[str, ...] | None = None) -> Record:
-    """Read and check a record CSV (header row, then one sample per row).
+    """Read and check a record CSV (header row, then one sample per row) or Parquet file
+    (``parquet.SUFFIXES``: the same columns).
 
     Args:
-        path: the CSV (columns ``time_s``; the acceleration as ``carbody_acc_m_s2``,
+        path: the CSV or Parquet file (columns ``time_s``; the acceleration as ``carbody_acc_m_s2``,
             ``carbody_acc_g`` or ``carbody_acc``; optionally ``position_m``).
         units: the acceleration's unit, ``"m/s2"`` or ``"g"`` (one g is
             ``STANDARD_GRAVITY`` m/s^2): needed for a ``carbody_acc`` column, and where
@@ -412,6 +416,8 @@ def read_position_log(path: PathLike) -> tuple[Float[np.ndarray, " n"], Float[np
 
 
 def _read_columns(path, required, optional, what):
+    if parquet.is_parquet(path):
+        return parquet.read_columns(path, required, optional, what)
     path = pathlib.Path(path)
     source = path.name
     if not path.is_file():
@@ -464,14 +470,17 @@ def _read_columns(path, required, optional, what):
 
 
 def write_record(path: PathLike, record: Record,
-                 channels: tuple[str, ...] | None = None) -> None:
+                 channels: tuple[str, ...] | None = None, metadata: dict | None = None) -> None:
     """Write ``record`` in the format ``read_record`` reads (full float64 precision).
 
     Args:
-        path: where to write the CSV.
+        path: where to write it: a CSV, or a Parquet file where its suffix says so
+            (``parquet.SUFFIXES``).
         record: a ``Record``.
         channels: a several-channel record's column names (m/s^2), one per channel;
             default ``carbody_acc_<k>_m_s2``.
+        metadata: a sidecar's fields (``jaxtrack.metadata``) to state in the file itself:
+            a CSV's header block, a Parquet file's metadata. None: none.
     """
     columns = {"time_s": record.time}
     if record.n_channels is None:
@@ -485,7 +494,12 @@ def write_record(path: PathLike, record: Record,
         columns.update(zip(names, record.acc))
     if record.position is not None:
         columns["position_m"] = record.position
+    if parquet.is_parquet(path):
+        parquet.write_columns(path, columns, metadata)
+        return
     with open(path, "w", newline="") as fh:
+        for name, value in (metadata or {}).items():
+            fh.write(f"# {name}: {json.dumps(value)}\n")
         w = csv.writer(fh)
         w.writerow(columns)
         for row in zip(*columns.values()):

@@ -143,7 +143,7 @@ def test_a_header_block_states_what_a_sidecar_would(tmp_path, capsys):
     stated, meta = with_metadata(args, csv)
     assert (stated.units, stated.vehicle, meta.line) == ("g", "crh3", "test line")
     sidecar_of(csv).write_text(json.dumps({"units": "g"}))
-    with pytest.raises(ValueError, match="header block and in block.meta.json"):
+    with pytest.raises(ValueError, match=r"header block\) and in block.meta.json"):
         with_metadata(args, csv)
     sidecar_of(csv).unlink()
     for block, match in (("# units g\n", "row 1 must read '# name: value'"),

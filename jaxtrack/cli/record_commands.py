@@ -354,7 +354,8 @@ def synth_args(p):
                    help="leave out the position_m column")
     add_vehicle_arg(p)
     add_model_args(p)
-    p.add_argument("--out", required=True, help="output CSV")
+    p.add_argument("--out", required=True,
+                   help="output record: a CSV, or Parquet where it ends in .parquet")
     p.set_defaults(func=_cmd_synth)
 
 
@@ -368,9 +369,9 @@ def fit_args(p):
     )
 
     p.add_argument("record", nargs="+",
-                   help="CSV with time_s, carbody_acc_m_s2 [, position_m]; several: passes over "
-                        "the same section (each its own kinematics and noise levels), fitted "
-                        "with one settlement")
+                   help="CSV (or Parquet) with time_s, carbody_acc_m_s2 [, position_m]; several: "
+                        "passes over the same section (each its own kinematics and noise "
+                        "levels), fitted with one settlement")
     p.add_argument("--profile", default="cosine", help="cosine, cosines:K or free")
     p.add_argument("--speed-kmh", type=float, default=None,
                    help=f"train speed (km/h; default {KMH * DEFAULT_SPEED:g}, or from "
@@ -427,8 +428,8 @@ def fit_args(p):
 def scan_args(p):
     from ..inference.scan import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE, SCAN_SLABS
 
-    p.add_argument("record", help="CSV with time_s, carbody_acc_m_s2 and position_m (required "
-                                  "here), uniformly sampled, any length")
+    p.add_argument("record", help="CSV (or Parquet) with time_s, carbody_acc_m_s2 and "
+                                  "position_m (required here), uniformly sampled, any length")
     p.add_argument("--profile", default="cosine",
                    help="profile each detection is fitted with: cosine (default), cosines:K or "
                         "free (nodal depths over twice its template's wavelength)")

@@ -85,7 +85,7 @@ def with_metadata(args, path):
     source = args.metadata if args.metadata is not None else (found if found.is_file() else None)
     header = read_header_block(path)
     if header is not None and source is not None:
-        raise ValueError(f"{pathlib.Path(path).name} states its metadata in a header block and "
+        raise ValueError(f"{pathlib.Path(path).name} states its metadata in {header.source} and "
                          f"in {pathlib.Path(source).name}: give it in one place")
     args = argparse.Namespace(**{**vars(args), "sensor_car": getattr(args, "sensor_car", 0)})
     if source is None and header is None:
