@@ -22,8 +22,8 @@ import numpy as np
 
 from ._types import PathLike
 
-__all__ = ["SUFFIXES", "METADATA_KEY", "is_parquet", "read_columns", "file_metadata",
-           "write_columns"]
+__all__ = ["SUFFIXES", "METADATA_KEY", "is_parquet", "column_names", "read_numeric",
+           "file_metadata", "write_columns"]
 
 SUFFIXES = (".parquet", ".pq")
 METADATA_KEY = b"jaxtrack.metadata"
@@ -55,34 +55,29 @@ def _schema(path, what):
         raise ValueError(f"{path.name} is not a readable Parquet file: {err}") from None
 
 
-def read_columns(path: PathLike, required: tuple[str, ...], optional: tuple[str, ...],
-                 what: str) -> tuple[dict[str, np.ndarray], str, int]:
-    """``(columns, source, first_row)``: the ``required`` and present ``optional`` columns of
-    a Parquet file as float64 arrays, checked as a CSV's are; ``first_row`` is 1 (rows are
-    counted from the first sample; the file has no header row)."""
-    pa, schema = _schema(path, what)
+def column_names(path: PathLike, what: str) -> list[str]:
+    """The columns of a Parquet file, in its order (``what`` names the file in errors)."""
+    return list(_schema(path, what)[1].names)
+
+
+def read_numeric(path: PathLike, names: list[str]) -> dict[str, np.ndarray]:
+    """The columns ``names`` of a Parquet file as float64 arrays, checked: each holds numbers,
+    has no null cell and no non-finite one (rows counted from 1: the file has no header
+    row), and there is at least one row."""
+    pa, schema = _schema(path, "record")
     source = pathlib.Path(path).name
-    header = list(schema.names)
-    missing = [c for c in required if c not in header]
-    if missing:
-        also = f" (optionally {', '.join(optional)})" if optional else ""
-        raise ValueError(f"{source} is missing the column(s) {', '.join(missing)}; its columns "
-                         f"are {', '.join(header) or '(none)'}, and it needs "
-                         f"{', '.join(required)}{also}")
-    dup = sorted({h for h in header if header.count(h) > 1 and h in required + optional})
-    if dup:
-        raise ValueError(f"{source}: the column(s) {', '.join(dup)} appear more than once")
-    wanted = [c for c in required + optional if c in header]
-    for c in wanted:
+    for c in names:
         kind = schema.field(c).type
         if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
             raise ValueError(f"{source}: column {c} holds {kind}, not numbers")
     try:
-        table = pa.parquet.read_table(path, columns=wanted)
+        table = pa.parquet.read_table(path, columns=names)
     except (pa.ArrowException, OSError) as err:
         raise ValueError(f"{source} is not a readable Parquet file: {err}") from None
+    if table.num_rows == 0:
+        raise ValueError(f"{source} has no rows")
     cols = {}
-    for c in wanted:
+    for c in names:
         column = table.column(c)
         if column.null_count:
             row = int(np.flatnonzero(np.asarray(column.is_null()))[0]) + 1
@@ -94,9 +89,7 @@ def read_columns(path: PathLike, required: tuple[str, ...], optional: tuple[str,
             raise ValueError(f"{source}: row {row + 1}, column {c} must be finite; got "
                              f"{float(values[row])!r}")
         cols[c] = values
-    if table.num_rows == 0:
-        raise ValueError(f"{source} has no rows")
-    return cols, source, 1
+    return cols
 
 
 def file_metadata(path: PathLike) -> dict | None:

@@ -416,8 +416,12 @@ def read_position_log(path: PathLike) -> tuple[Float[np.ndarray, " n"], Float[np
 
 
 def _read_columns(path, required, optional, what):
+    """``(columns, source, first_row)``: the ``required`` and present ``optional`` columns of a
+    record CSV or Parquet file, checked; ``first_row`` is the file row of the first sample."""
     if parquet.is_parquet(path):
-        return parquet.read_columns(path, required, optional, what)
+        source = pathlib.Path(path).name
+        wanted = _wanted(source, parquet.column_names(path, what), required, optional)
+        return parquet.read_numeric(path, wanted), source, 1
     path = pathlib.Path(path)
     source = path.name
     if not path.is_file():
@@ -439,16 +443,7 @@ def _read_columns(path, required, optional, what):
         raise ValueError(f"{source} is empty; it needs a header with the columns "
                          f"{', '.join(required)}")
     header = [h.strip() for h in rows[0]]
-    missing = [c for c in required if c not in header]
-    if missing:
-        also = f" (optionally {', '.join(optional)})" if optional else ""
-        raise ValueError(f"{source} is missing the column(s) {', '.join(missing)}; its header is "
-                         f"{', '.join(header) or '(empty)'}, and it needs "
-                         f"{', '.join(required)}{also}")
-    dup = sorted({h for h in header if header.count(h) > 1 and h in required + optional})
-    if dup:
-        raise ValueError(f"{source}: the column(s) {', '.join(dup)} appear more than once")
-    wanted = [c for c in required + optional if c in header]
+    wanted = _wanted(source, header, required, optional)
     cols = {c: [] for c in wanted}
     for i, row in enumerate(rows[1:], start=block + 2):
         if not any(cell.strip() for cell in row):
@@ -467,6 +462,21 @@ def _read_columns(path, required, optional, what):
                 raise ValueError(f"{source}: row {i}, column {c} must be finite; got {cell!r}")
             cols[c].append(value)
     return cols, source, block + 2
+
+
+def _wanted(source, header, required, optional):
+    """The columns of ``header`` to read: every ``required`` one (else an error naming the
+    missing ones) and the ``optional`` ones present, none of them twice."""
+    missing = [c for c in required if c not in header]
+    if missing:
+        also = f" (optionally {', '.join(optional)})" if optional else ""
+        raise ValueError(f"{source} is missing the column(s) {', '.join(missing)}; its header is "
+                         f"{', '.join(header) or '(empty)'}, and it needs "
+                         f"{', '.join(required)}{also}")
+    dup = sorted({h for h in header if header.count(h) > 1 and h in required + optional})
+    if dup:
+        raise ValueError(f"{source}: the column(s) {', '.join(dup)} appear more than once")
+    return [c for c in required + optional if c in header]
 
 
 def write_record(path: PathLike, record: Record,

@@ -79,7 +79,7 @@ def test_a_bad_parquet_record_is_refused_naming_its_column_and_row(tmp_path, mon
     acc = 0.01 * np.sin(30 * t)
     cases = (
         ({"carbody_acc_m_s2": acc}, "bad.parquet is missing the column.s. time_s; its "
-                                    "columns are carbody_acc_m_s2"),
+                                    "header is carbody_acc_m_s2"),
         ({"time_s": t}, "bad.parquet needs one acceleration column"),
         ({"time_s": t, "carbody_acc_m_s2": np.where(np.arange(50) == 7, np.nan, acc)},
          r"row 8, column carbody_acc_m_s2 must be finite; got nan"),
