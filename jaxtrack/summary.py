@@ -216,7 +216,7 @@ def fit_summary(result, exp, *, resolution: str, vehicle: str = "crh3") -> dict:
         count = result.profile.count
         p, sd = result.params.reshape(count, 3), result.std.reshape(count, 3)
         scale = np.array([1e3, 1.0, 1.0])
-        at = _position_std_at(passes, p[:, 2])
+        at = _position_std_at(passes, p[:, 2], lined_up=result.offsets is not None)
         if at is not None:  # the centre sits on the smoothed positions, as uncertain
             sd = sd.copy()
             sd[:, 2] = np.hypot(sd[:, 2], at)
@@ -292,12 +292,14 @@ def _bias_summary(e, estimate) -> dict:
                if estimate else {})}
 
 
-def _position_std_at(passes, centres):
+def _position_std_at(passes, centres, *, lined_up=False):
     """m, the smoothed positions' standard deviation where the leading wheelset passes each
     of ``centres`` (m); over several passes that of their mean (each locates the settlement
-    alike). None when a pass has no positions (its speed and start were given)."""
+    alike, with errors of its own), or, ``lined_up`` on the first pass (``fit(align=True)``:
+    the centre is in that pass's chainage, the others' offsets estimated), the first pass's
+    own. None when a pass has no positions (its speed and start were given)."""
     per_pass = []
-    for e in passes:
+    for e in passes[:1] if lined_up else passes:
         rec = e.record
         if rec.position is None:
             return None
@@ -332,6 +334,9 @@ def _noise_summary(result) -> dict:
     shared = "" if not several else (
         "; several passes: one irregularity under every pass, their responses correlated "
         "where they ran over the same rail, how well their positions line up included")
+    if result.offsets is not None:
+        shared += ("; the passes lined up on the first (their offsets estimated with the "
+                   "settlement): the centre is in its chainage, with its position error")
     repeats = "" if not several else (
         "; several passes: the irregularity's interaction with the settlement, which repeats "
         "in every pass over one rail (stds too small by up to 1.6x at 4 passes over a 10 mm "

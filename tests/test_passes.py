@@ -198,3 +198,24 @@ def test_the_cli_lines_up_passes_only_where_it_can(tmp_path, capsys):
         assert main(["fit", "a.csv", *extra, "--align-passes", "--out", str(tmp_path)]) == 2
         assert "--align-passes lines up several records of a cosine profile" in \
             capsys.readouterr().err
+
+
+def test_the_centre_s_position_error_is_the_first_pass_s_when_the_passes_are_lined_up():
+    """Taken as located, K passes each place the settlement with an error of its own, and
+    the fitted centre is their mean: its position error is that of a mean of independent
+    errors. Lined up on the first pass (``fit(align=True)``), the centre is in the first
+    pass's chainage, and the first pass's position error is the centre's, however many
+    passes were lined up on it."""
+    from types import SimpleNamespace
+
+    from jaxtrack.summary import _position_std_at
+
+    t = np.arange(400) / RATE
+    passes = [SimpleNamespace(record=Record(time=t, acc=np.zeros(t.size),
+                                            position=X0 + SPEED * t, position_error=1e-3,
+                                            position_drift=drift))
+              for drift in (0.3, 0.6, 0.2)]
+    centre = np.array([X0 + SPEED * 1.0])
+    np.testing.assert_allclose(_position_std_at(passes, centre, lined_up=True), 0.3, rtol=1e-3)
+    mean_of_three = np.sqrt(0.3 ** 2 + 0.6 ** 2 + 0.2 ** 2) / 3
+    np.testing.assert_allclose(_position_std_at(passes, centre), mean_of_three, rtol=1e-3)
