@@ -326,10 +326,10 @@ def fit(exp: Experiment | Sequence[Experiment], profile: AbstractProfile, *,
         kappa = prior_weight(passes, [m.mean_variance for m in models] if not shared else
                              [models[0].mean_variance] * len(passes))
         if k == 0 and gls_starts is not None:
-            moved = _best_start(theta, gls_starts, profile, _screening(passes, data, screen)[0],
-                                key, weigh, kappa, say)
-            if moved is not None:
-                theta, at_theta = moved, None
+            best = _best_start(theta, gls_starts, profile, _screening(passes, data, screen)[0],
+                               key, weigh, kappa, say)
+            if best is not None:
+                theta, at_theta = best, None
         lm = lm_minimise(
             theta, data, key, weigh=weigh, kappa=kappa, max_steps=lm_steps,
             gtol=0.0, ftol=ftol, say=say, phase="gls", history=history, at_theta=at_theta,
