@@ -43,6 +43,8 @@ _MODULES = {
     "write_record": "record",
     "ScanResult": "inference.scan",
     "scan": "inference.scan",
+    "PassesScanResult": "inference.scan",
+    "scan_passes": "inference.scan",
     "Scenario": "scenario",
     "CosineSettlement": "settlement",
     "FreeFormSettlement": "settlement",
@@ -79,7 +81,7 @@ if TYPE_CHECKING:  # what static tools (type checkers, the docs' reference) read
     from .inference.fitting import FitResult, fit
     from .inference.noise import NoiseModel
     from .inference.profiles import CosineProfile, FreeProfile
-    from .inference.scan import ScanResult, scan
+    from .inference.scan import PassesScanResult, ScanResult, scan, scan_passes
     from .irregularity import Irregularity, IrregularitySum, sample_irregularity
     from .line import LineResult, simulate_line, synthesize_line
     from .metadata import RecordMetadata, read_metadata
@@ -149,6 +151,8 @@ __all__ = [
     "LineResult",
     "ScanResult",
     "scan",
+    "PassesScanResult",
+    "scan_passes",
     "simulate_line",
     "synthesize_line",
     "DynamicResult",

@@ -461,3 +461,65 @@ def write_scan(out, result, record, *, resolution: str, vehicle: str = "crh3",
     (out / "scan.json").write_text(json.dumps(summary, indent=2) + "\n")
     plot_scan(result, record, out / "scan.png")
     return summary
+
+
+PASSES_COLUMNS = SCAN_COLUMNS + ("passes_detected", "passes_fitted")
+
+
+def write_scan_passes(out, result, records, *, resolution: str, vehicle: str = "crh3",
+                      metadata: list | None = None) -> dict:
+    """Write a scan of repeated passes (``scan_passes``) into ``out``: settlements.csv (one
+    row per settlement, its joint fit's columns and the passes, 1-based, that detected
+    and fitted it), scan.json (those, each pass's offset and own scan) and one
+    scan_passN.png per pass; the summary. ``metadata``: each record's sidecar or None."""
+    import csv
+    import json
+    import pathlib
+
+    from .plotting import plot_scan
+
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def cell(row, c):
+        v = row.get(c)
+        if c in ("passes_detected", "passes_fitted"):
+            return ";".join(str(p + 1) for p in v)
+        return "" if v is None else (v if isinstance(v, bool) else f"{v:.6g}")
+
+    with open(out / "settlements.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(PASSES_COLUMNS)
+        for row in result.detections:
+            w.writerow([cell(row, c) for c in PASSES_COLUMNS])
+
+    def clean(v):
+        if isinstance(v, float):
+            return _json_float(v)
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+
+    passes = []
+    for p, (res, rec) in enumerate(zip(result.passes, records)):
+        passes.append({"record": rec.source, "samples": rec.n,
+                       "offset_m": float(result.offsets[p]),
+                       "offset_m_std": _json_float(float(result.offsets_std[p])),
+                       "threshold_likelihood_ratio": res.threshold,
+                       "false_alarm_rate_per_km": res.false_alarm_rate,
+                       "detections": res.rows(), "noise": res.noise_levels,
+                       "gaps_s": [list(g) for g in res.gaps],
+                       **({"metadata": metadata[p]} if metadata and metadata[p] else {}),
+                       **{k: v for k, v in res.info.items() if k != "merged_peaks"}})
+        plot_scan(res, rec, out / f"scan_pass{p + 1}.png")
+    summary = clean({
+        "records": [r.source for r in records], "resolution": resolution, "vehicle": vehicle,
+        "false_alarm_rate_per_km": result.false_alarm_rate,
+        "detection": "each pass at false_alarm_rate / passes (union bound: any pass's false "
+                     "alarms together at most the rate asked for, whatever their correlation)",
+        "positions": "the first pass's chainage: each pass's offset_m added to its positions",
+        "detections": result.rows(), **result.info, "passes": passes})
+    (out / "scan.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

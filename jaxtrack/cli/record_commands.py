@@ -277,6 +277,9 @@ def _cmd_scan(args) -> int:
     from ..summary import write_scan
 
     track, modes, dt = model_setup(args)
+    if len(args.record) > 1:
+        return _scan_passes(args, track, modes, dt)
+    args.record = args.record[0]
     args, meta = with_metadata(args, args.record)
     if channels_of(args) is not None:
         raise ValueError("the scan runs on one accelerometer channel; several (--channel, or "
@@ -303,14 +306,82 @@ def _cmd_scan(args) -> int:
           f"ratio {result.threshold:.4g}, {result.false_alarm_rate:g} false alarms per km); "
           f"{seconds:.0f} s, {km / seconds * 60.0:.3g} km per minute")
     for row in result.detections:
-        sd = {c: "" if row.get(c) is None else f" +- {row[c]:.2g}"
-              for c in ("centre_m_std", "amplitude_mm_std", "wavelength_m_std")}
-        print(f"  {row['centre_m']:10.2f} m{sd['centre_m_std']}: {row['amplitude_mm']:.3g} mm"
-              f"{sd['amplitude_mm_std']}, {row['wavelength_m']:.3g} m{sd['wavelength_m_std']}; "
-              f"LR {row['statistic']:.4g}, false-alarm probability "
-              f"{row['false_alarm_probability']:.3g}")
+        _print_settlement(row, f"LR {row['statistic']:.4g}, false-alarm probability "
+                               f"{row['false_alarm_probability']:.3g}")
     print(f"wrote {args.out}/settlements.csv, scan.json, scan.png")
     return 0
+
+
+def _scan_passes(args, track, modes, dt) -> int:
+    """``jaxtrack scan a.csv b.csv ...``: repeated passes of one line (``scan_passes``)."""
+    import jax
+
+    from ..contact import SmoothContact
+    from ..inference.bias import DEFAULT_BIAS
+    from ..inference.scan import scan_passes
+    from ..record import read_record
+    from ..summary import write_scan_passes
+
+    if getattr(args, "positions", None) is not None:
+        raise ValueError("--positions: a position log is one record's; with several passes give "
+                         "each record its position_m column")
+    if args.metadata is not None:
+        raise ValueError("--metadata describes one record; give each of several records its "
+                         "own sidecar (NAME.meta.json beside NAME.csv)")
+    records, filters, metas, stated = [], [], [], None
+    for path in args.record:
+        own, meta = with_metadata(args, path)
+        if channels_of(own) is not None:
+            raise ValueError(f"{path}: the scan runs on one accelerometer channel; several "
+                             "(--channel, or the sidecar's channels) are for fit")
+        sensor = (own.sensor_offset_m, own.sensor_car, own.vehicle)
+        if stated is not None and sensor != stated:
+            raise ValueError(f"{path}: its sensor (offset {sensor[0]:g} m, car {sensor[1]}, "
+                             f"vehicle {sensor[2]}) differs from the first pass's (offset "
+                             f"{stated[0]:g} m, car {stated[1]}, vehicle {stated[2]}): the "
+                             "passes of one scan share one vehicle and sensor")
+        stated = sensor
+        record = stated_positions(read_record(path, units=own.units), own)
+        if meta is not None:
+            meta.check_record(record)
+        print(f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s, "
+              f"{record.position[0]:.6g} to {record.position[-1]:.6g} m"
+              if record.position is not None else
+              f"{record.source}: {record.n} samples over {record.elapsed[-1]:.3f} s")
+        records.append(record)
+        filters.append(tuple(acquisition_filters(own)))
+        metas.append(None if meta is None else meta.describe())
+    if args.profile != "cosine":
+        raise ValueError(f"--profile {args.profile}: several passes are fitted with one cosine "
+                         "per settlement (their offsets estimated with it)")
+    result = scan_passes(records, vehicle=vehicle_of(own), track=track, modes=modes, dt=dt,
+                         contact=SmoothContact(1e-3 * args.smooth_width_mm),
+                         sensor_offset=own.sensor_offset_m, sensor_car=own.sensor_car,
+                         false_alarm_rate=args.false_alarm_per_km,
+                         calibration_km=args.calibration_km, key=jax.random.PRNGKey(args.seed),
+                         bias=DEFAULT_BIAS if args.bias is None else args.bias,
+                         filters=filters)
+    write_scan_passes(args.out, result, records, resolution=args.resolution,
+                      vehicle=own.vehicle, metadata=metas)
+    print(f"{len(result.detections)} settlement(s) over {len(records)} passes (false-alarm "
+          f"rate {result.false_alarm_rate:g} per km over them all); offsets "
+          + ", ".join(f"{o:+.2f}" + ("" if not np.isfinite(sd) else f" +- {sd:.2g}")
+                      for o, sd in zip(result.offsets[1:], result.offsets_std[1:])) + " m")
+    for row in result.detections:
+        _print_settlement(row, "detected in passes "
+                               f"{', '.join(str(p + 1) for p in row['passes_detected'])}, "
+                               "fitted over "
+                               f"{', '.join(str(p + 1) for p in row['passes_fitted']) or 'none'}")
+    print(f"wrote {args.out}/settlements.csv, scan.json, scan_pass*.png")
+    return 0
+
+
+def _print_settlement(row, tail):
+    sd = {c: "" if row.get(c) is None else f" +- {row[c]:.2g}"
+          for c in ("centre_m_std", "amplitude_mm_std", "wavelength_m_std")}
+    print(f"  {row['centre_m']:10.2f} m{sd['centre_m_std']}: {row['amplitude_mm']:.3g} mm"
+          f"{sd['amplitude_mm_std']}, {row['wavelength_m']:.3g} m{sd['wavelength_m_std']}; "
+          f"{tail}")
 
 
 def synth_args(p):
@@ -428,8 +499,10 @@ def fit_args(p):
 def scan_args(p):
     from ..inference.scan import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE, SCAN_SLABS
 
-    p.add_argument("record", help="CSV (or Parquet) with time_s, carbody_acc_m_s2 and "
-                                  "position_m (required here), uniformly sampled, any length")
+    p.add_argument("record", nargs="+",
+                   help="CSV (or Parquet) with time_s, carbody_acc_m_s2 and position_m "
+                        "(required here), uniformly sampled, any length; several: repeated "
+                        "passes of one line, lined up and each settlement fitted over them all")
     p.add_argument("--profile", default="cosine",
                    help="profile each detection is fitted with: cosine (default), cosines:K or "
                         "free (nodal depths over twice its template's wavelength)")

@@ -70,7 +70,7 @@ The stages, one module each: ``model`` (the frozen ``ScanModel``: templates, noi
 window layout, the matched filter; ``Line``, the record as the stages read it),
 ``detection`` (noise levels, the greedy search, ``Detection`` records), ``calibration``
 (the threshold), ``refinement`` (each detection's fit) and ``pipeline`` (``scan``, which
-runs them in order).
+runs them in order); ``repeated`` scans repeated passes of one line (``scan_passes``).
 """
 
 
@@ -99,8 +99,10 @@ from .refinement import (
     FIT_TAIL,
     DetectionFit,
 )
+from .repeated import MAX_OFFSET, PassesScanResult, scan_passes
 
-__all__ = ["scan", "ScanResult", "ScanModel", "Line", "Detection", "DetectionFit",
+__all__ = ["scan", "ScanResult", "scan_passes", "PassesScanResult", "MAX_OFFSET", "ScanModel",
+           "Line", "Detection", "DetectionFit",
            "TEMPLATE_AMPLITUDE", "LEAD", "TAIL", "SPEED_BIN", "NOISE_SPEED_BIN",
            "DEFAULT_WAVELENGTHS", "SCAN_SLABS", "DEFAULT_FALSE_ALARM_RATE",
            "DEFAULT_CALIBRATION_KM", "MAX_DETECTIONS_PER_KM", "TEMPLATE_ERROR", "FIT_ERROR",

@@ -86,6 +86,9 @@ class ScanResult:
     ``statistic``, ``within`` its "place" or its "reach", ``detection_centre_m`` as fitted,
     ``share`` of the detection's statistic; a spot picked again after its template was
     taken out is listed again)."""
+    model: ScanModel | None = dataclasses.field(default=None, compare=False, repr=False)
+    """The scan's frozen model (templates, noise spectra, resolution): what a later fit of
+    the record's windows runs on (``scan_passes``)."""
 
     def rows(self) -> list:
         return [dict(d) for d in self.detections]
@@ -285,7 +288,8 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
                         "total": time.perf_counter() - t_all}}
     return ScanResult([rows[i] for i in order], found.position, found.statistic,
                       found.wavelength, limit, float(false_alarm_rate),
-                      [found.found[i].fit for i in order], noise, list(line.gaps), info)
+                      [found.found[i].fit for i in order], noise, list(line.gaps), info,
+                      model)
 
 
 def _check_record(record: Record):

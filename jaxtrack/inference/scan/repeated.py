@@ -1,0 +1,318 @@
+"""The scan of repeated passes over one line: each pass scanned, the passes lined up on the
+settlements they share, and each settlement fitted once over every pass that ran over it.
+
+1. **Detection.** Each of the K passes is scanned (``scan``, detection only) at
+   ``false_alarm_rate / K``: by the union bound, settlement-free line raises a false alarm
+   in one pass or another at most ``false_alarm_rate`` times per km, whatever the passes'
+   correlation (they ran over one rail, so their false alarms at one place are correlated).
+   A settlement's ``false_alarm_probability`` is K times the smallest of its passes' (at
+   most 1).
+2. **Lining up.** A pass's chainage offset is what its positions need added to be the
+   first pass's chainage. First the offset within ``MAX_OFFSET`` that puts the most of its
+   detections at the place of one of the first pass's (``detection.at_place``), refined
+   to their mean difference; then every joint fit that the first pass takes part in
+   estimates it again with the settlement (``fit(align=True)``), and the pass's offset is
+   the inverse-variance mean of those, with its standard deviation.
+3. **Joint fits.** The detections of all passes, moved onto the first pass's chainage, are
+   grouped by place (at most one per pass in a group, the strongest first); each group is
+   fitted once, on the windows of every pass whose record covers it, whether that pass
+   detected it or not, under one likelihood over the rail they all ran over
+   (``passes.shared_noise_model``): one settlement, its centre in the chainage of the first
+   pass fitted, with that pass's position error.
+
+What it leaves out: a joint detection statistic (the passes' statistics at one place
+together, thresholded by calibration on passes over one drawn rail), so a settlement
+under every pass's own threshold is missed even where the passes together would find it;
+passes in opposite directions (every pass's positions must increase); a pass's offset
+that changes along the record, beyond what each settlement's own fit estimates there; a
+settlement grown between passes (the network's business).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import jax
+import numpy as np
+
+from ...record import MAX_STEP_RATIO, Record
+from .detection import at_place
+from .model import CENTRE
+from .pipeline import ScanResult, scan
+from .refinement import (
+    FIT_FTOL,
+    FIT_LEAD,
+    FIT_LS_STEPS,
+    FIT_MAX_REJECTIONS,
+    FIT_QUANTUM,
+    FIT_TAIL,
+    fitted_columns,
+    window_experiment,
+)
+
+if TYPE_CHECKING:
+    from ..._types import KeyLike
+    from ...acquisition import Filter
+
+__all__ = ["PassesScanResult", "scan_passes", "MAX_OFFSET"]
+
+# The largest chainage offset between passes looked for (m): GNSS is off by metres at
+# worst, an odometer re-set at the wrong kilometre post by tens
+MAX_OFFSET = 30.0
+
+
+@dataclasses.dataclass(frozen=True)
+class PassesScanResult:
+    """What a scan of repeated passes found. Positions in the first pass's chainage (m)."""
+
+    detections: list
+    """One dict per settlement: the settlements.csv columns of its joint fit (or of its
+    strongest detection, unfitted), ``passes_detected`` and ``passes_fitted`` (0-based
+    pass indices), ``statistic_per_pass`` (0 where a pass did not detect it),
+    ``offsets_m`` and ``offsets_m_std`` (the fit's, per pass fitted), ``bias_per_pass``."""
+    passes: list[ScanResult]
+    """Each pass's own scan (at ``false_alarm_rate / K``)."""
+    offsets: np.ndarray
+    """(K,) m added to each pass's positions to put them on the first pass's chainage."""
+    offsets_std: np.ndarray
+    """(K,) m, their standard deviations (NaN where no joint fit with the first pass
+    estimated one: the matched detections' offset then stands, ~1 m)."""
+    fits: list
+    """Per settlement, its joint ``fitting.FitResult`` (None where not fitted)."""
+    false_alarm_rate: float
+    """Per km, asked for over all passes together."""
+    info: dict
+    """Settings and timings."""
+
+    def rows(self) -> list:
+        return [dict(d) for d in self.detections]
+
+
+def scan_passes(records: Sequence[Record], *, false_alarm_rate: float | None = None,
+                key: KeyLike | None = None, fit_detections: bool = True,
+                filters: Sequence[Filter] | Sequence[Sequence[Filter]] = (),
+                progress: Callable[[str], object] | None = print,
+                **settings: Any) -> PassesScanResult:
+    """Scan repeated passes over one line (see the module docstring).
+
+    Args:
+        records: two or more ``Record``s with ``position_m``, the passes, each in its own
+            chainage (positions increasing).
+        false_alarm_rate: false detections per km of settlement-free line allowed over all
+            passes together (default ``scan``'s).
+        key: a JAX PRNG key for the calibration draws (default ``PRNGKey(0)``), split
+            over the passes.
+        fit_detections: fit each settlement over the passes (False: detection and the
+            matched detections' offsets only).
+        filters: the acquisition's filters, one sequence for every pass or one per pass.
+        progress: called with progress lines (None: silent).
+        **settings: ``scan``'s other arguments (vehicle, track, modes, dt, contact, sensor,
+            wavelengths, calibration_km, bias), the same for every pass.
+
+    Returns:
+        A ``PassesScanResult``.
+    """
+    from .calibration import DEFAULT_CALIBRATION_KM, DEFAULT_FALSE_ALARM_RATE
+
+    records = list(records)
+    K = len(records)
+    if K < 2:
+        raise ValueError(f"scan_passes: repeated passes are two or more records; got {K}: "
+                         "scan one record with scan()")
+    profile = settings.pop("profile", "cosine")
+    if profile != "cosine":
+        raise ValueError("scan_passes fits each settlement with one cosine over the passes "
+                         f"(their offsets estimated with it); got profile {profile!r}")
+    rate = DEFAULT_FALSE_ALARM_RATE if false_alarm_rate is None else float(false_alarm_rate)
+    km = settings.get("calibration_km", DEFAULT_CALIBRATION_KM)
+    if rate > 0.0 and math.floor(rate / K * km) < 1:
+        raise ValueError(f"false_alarm_rate: each of {K} passes is scanned at {rate:g} / {K} = "
+                         f"{rate / K:g} per km, which needs calibration_km >= "
+                         f"{math.ceil(K / rate)}; got {km}")
+    per_pass = _per_pass_filters(filters, K)
+    say = progress if progress is not None else (lambda *a, **k: None)
+    keys = jax.random.split(jax.random.PRNGKey(0) if key is None else key, K)
+    results = []
+    for p, (rec, k, flt) in enumerate(zip(records, keys, per_pass)):
+        say(f"pass {p + 1} of {K} ({rec.source}): scanned at {rate / K:g} false alarms per km")
+        results.append(scan(rec, false_alarm_rate=rate / K, key=k, fit_detections=False,
+                            filters=flt, progress=_prefixed(say, f"  pass {p + 1}: "),
+                            **settings))
+    offsets, matched = _rough_offsets(results)
+    for p in range(1, K):
+        say(f"pass {p + 1}: offset {offsets[p]:+.2f} m from {matched[p]} detection(s) matched "
+            "with the first pass's" if matched[p] else
+            f"pass {p + 1}: no detection matches the first pass's; taken as located (offset 0)")
+    groups = _groups(results, offsets)
+    smoothed = [rec.smoothed() for rec in records]
+    rows, fits = [], []
+    estimates = [[] for _ in range(K)]
+    for g in groups:
+        row, fitted = _settlement(g, results, smoothed, offsets, K, fit_detections, say)
+        rows.append(row)
+        fits.append(fitted)
+        if fitted is not None and fitted.offsets is not None and row["passes_fitted"][0] == 0:
+            for p, o, sd in zip(row["passes_fitted"][1:], fitted.offsets, fitted.offsets_std):
+                if sd > 0.0 and np.isfinite(sd):
+                    estimates[p].append((offsets[p] + o, sd))
+    final, final_std = offsets.copy(), np.full(K, np.nan)
+    final_std[0] = 0.0
+    for p in range(1, K):
+        if estimates[p]:
+            o, sd = np.array(estimates[p]).T
+            w = 1.0 / sd ** 2
+            final[p], final_std[p] = float(np.sum(w * o) / np.sum(w)), float(np.sqrt(1.0 / w.sum()))
+    order = sorted(range(len(rows)), key=lambda i: rows[i]["centre_m"])
+    info = {"passes": [r.source for r in records], "false_alarm_rate_per_pass": rate / K,
+            "offsets_m": final.tolist(),
+            "offsets_m_std": [None if not np.isfinite(s) else float(s) for s in final_std],
+            "matched_detections": matched,
+            "seconds": {"passes": [r.info["seconds"]["total"] for r in results],
+                        "joint_fits": float(sum(f.seconds for f in fits if f is not None))}}
+    return PassesScanResult([rows[i] for i in order], results, final, final_std,
+                            [fits[i] for i in order], rate, info)
+
+
+def _prefixed(say, prefix):
+    return lambda line, *a, **k: say(prefix + str(line), *a, **k)
+
+
+def _per_pass_filters(filters, K):
+    filters = list(filters)
+    if filters and all(isinstance(f, (list, tuple)) for f in filters):
+        if len(filters) != K:
+            raise ValueError(f"filters: one sequence per pass, {K} passes; got {len(filters)}")
+        return [tuple(f) for f in filters]
+    return [tuple(filters)] * K
+
+
+def _matches(ref, rows, offset):
+    """The pairs ``(i, j)`` of ``ref``'s and ``rows``' detections at one place once ``rows``
+    are moved by ``offset``, each used once, the strongest of ``rows`` first."""
+    pairs, used = [], set()
+    for j in sorted(range(len(rows)), key=lambda j: -rows[j]["statistic"]):
+        b = rows[j]
+        near = [(abs(a["centre_m"] - b["centre_m"] - offset), i) for i, a in enumerate(ref)
+                if i not in used and at_place(abs(a["centre_m"] - b["centre_m"] - offset),
+                                              a["wavelength_m"], b["wavelength_m"])]
+        if near:
+            i = min(near)[1]
+            used.add(i)
+            pairs.append((i, j))
+    return pairs
+
+
+def _rough_offsets(results):
+    """``(offsets, matched)``: each pass's offset from its detections matched with the first
+    pass's (0 where none match) and how many matched."""
+    ref = results[0].detections
+    offsets, matched = np.zeros(len(results)), [0] * len(results)
+    for p, res in enumerate(results[1:], start=1):
+        rows = res.detections
+        best = (0, 0.0, 0.0)  # (matches, -spread, offset)
+        for a in ref:
+            for b in rows:
+                o = a["centre_m"] - b["centre_m"]
+                if abs(o) > MAX_OFFSET:
+                    continue
+                pairs = _matches(ref, rows, o)
+                d = [ref[i]["centre_m"] - rows[j]["centre_m"] for i, j in pairs]
+                score = (len(pairs), -float(np.ptp(d)) if d else 0.0, float(np.mean(d)))
+                if score[:2] > best[:2]:
+                    best = score
+        offsets[p], matched[p] = best[2], best[0]
+    return offsets, matched
+
+
+def _groups(results, offsets):
+    """The detections of every pass grouped by place on the first pass's chainage: lists of
+    ``(pass, row)``, the group's strongest first, at most one per pass."""
+    every = [(p, dict(row, centre_m=row["centre_m"] + offsets[p]))
+             for p, res in enumerate(results) for row in res.detections]
+    every.sort(key=lambda pr: -pr[1]["statistic"])
+    groups = []
+    for p, row in every:
+        for g in groups:
+            lead = g[0][1]
+            if p not in {q for q, _ in g} and at_place(abs(lead["centre_m"] - row["centre_m"]),
+                                                      lead["wavelength_m"], row["wavelength_m"]):
+                g.append((p, row))
+                break
+        else:
+            groups.append([(p, row)])
+    return groups
+
+
+def _settlement(group, results, records, offsets, K, fit_detections, say):
+    """``(row, fit)``: a group's settlements.csv row and its joint fit (None: not fitted)."""
+    p0, lead = group[0]
+    stats = [0.0] * K
+    for p, row in group:
+        stats[p] = float(row["statistic"])
+    probability = min(1.0, K * min(row["false_alarm_probability"] for _, row in group))
+    out = {k: lead[k] for k in ("centre_m", "amplitude_mm", "wavelength_m")}
+    out.update(statistic=max(stats), false_alarm_probability=probability,
+               passes_detected=sorted(p for p, _ in group), statistic_per_pass=stats,
+               passes_fitted=[], fit_converged=None)
+    if not fit_detections:
+        return out, None
+    centre, wave = lead["centre_m"], lead["wavelength_m"]
+    model = results[p0].model
+    period = float(model.track.period)
+    shift = period * round((centre - CENTRE) / period)
+    exps, used = [], []
+    for p, (res, rec) in enumerate(zip(results, records)):
+        span = res.model.vehicle.wheelset_span
+        x = rec.position + offsets[p]
+        first = int(np.searchsorted(x, centre - 0.5 * wave - FIT_LEAD))
+        last = int(np.searchsorted(x, centre + 0.5 * wave + span + FIT_TAIL))
+        n = FIT_QUANTUM * int(math.ceil((last - first) / FIT_QUANTUM))
+        if first <= 0 or first + n >= rec.n or not _without_gaps(rec.time[first:first + n]):
+            continue
+        exps.append(window_experiment(res.model, rec, first, n, shift - offsets[p]))
+        used.append(p)
+    if not exps:
+        say(f"scan: no pass covers the fit window of the settlement at {centre:.1f} m")
+        return out, None
+    from ..fitting import fit
+    from ..profiles import CosineProfile
+
+    lo = max(e.coverage[0] for e in exps)
+    hi = min(float(e.coverage[1]) for e in exps)
+    prof = CosineProfile((float(lo), hi))
+    wl = min(max(wave, prof.wavelength_bounds[0] + 0.1), prof.wavelength_bounds[1] - 0.1)
+    c = min(max(centre - shift, lo + 0.5 * wl + 0.05), hi - 0.5 * wl - 0.05)
+    start = np.array([min(max(lead["amplitude_mm"] * 1e-3, 1e-4), 0.05), wl, c])
+    try:
+        result = fit(exps if len(exps) > 1 else exps[0], prof, start=start, ftol=FIT_FTOL,
+                     max_rejections=FIT_MAX_REJECTIONS, max_iter=FIT_LS_STEPS,
+                     gls_starts=prof.basin_starts, align=len(exps) > 1, progress=None)
+    except ValueError as err:
+        say(f"scan: the joint fit of the settlement at {centre:.1f} m failed: {err}")
+        return out, None
+    say(f"scan: the settlement at {centre:.1f} m fitted over passes "
+        f"{', '.join(str(p + 1) for p in used)} in {result.seconds:.1f} s")
+    cols = fitted_columns(result, shift)
+    out.update({k: v for k, v in cols.items() if not k.startswith(("bias", "drift"))})
+    # the centre is in the chainage of the first pass fitted, as its positions place it
+    ref = records[used[0]]
+    at = float(ref.position_std(np.interp(out["centre_m"] - offsets[used[0]], ref.position,
+                                          ref.time)))
+    out.update(centre_m_std=math.hypot(out["centre_m_std"], at), position_std_m=at,
+               passes_fitted=used,
+               offsets_m=[float(offsets[p]) for p in used] if result.offsets is None else
+               [float(offsets[used[0]])] + [float(offsets[p] + o) for p, o in
+                                            zip(used[1:], result.offsets)],
+               offsets_m_std=None if result.offsets_std is None else
+               [0.0] + [float(s) for s in result.offsets_std],
+               bias_per_pass=list(result.bias) if isinstance(result.bias, tuple) else
+               [result.bias])
+    return out, result
+
+
+def _without_gaps(t):
+    steps = np.diff(t)
+    return steps.size > 0 and float(steps.max()) <= MAX_STEP_RATIO * float(np.median(steps))
