@@ -130,15 +130,15 @@ def pytest_sessionfinish(session):
 
 # The files that take longest, longest first (seconds of a clean-clone run at the level-0
 # compile, 2 cores: the notebooks ~470, the free-form scan ~190 (alone) with one GLS round, the
-# other scans ~300, the inverse solver's ~400, the gradients' ~300, the channels' and the
-# passes' ~200 each, ...). The xdist workers take whole files in collection order
+# other scans ~300, the repeated passes' scan ~170, the inverse solver's ~400, the
+# gradients' ~300, the channels' and the passes' ~200 each, ...). The xdist workers take whole files in collection order
 # (--no-loadscope-reorder; xdist's own order, by the number of tests, started the notebooks
 # and the scans last, and one worker ran them alone while the other idled): the longest
 # first, so that the short ones even out the end.
 HEAVY_FIRST = ("test_notebooks.py", "test_inverse.py", "test_scan_free_form.py",
-               "test_scan.py", "test_gradients.py", "test_channels.py", "test_noise.py",
-               "test_passes.py", "test_scenario.py", "test_cli.py", "test_sweep.py",
-               "test_dynamics.py", "test_line.py")
+               "test_scan.py", "test_scan_passes.py", "test_gradients.py", "test_channels.py",
+               "test_noise.py", "test_passes.py", "test_scenario.py", "test_cli.py",
+               "test_sweep.py", "test_dynamics.py", "test_line.py")
 
 
 def pytest_collection_modifyitems(session, config, items):
