@@ -18,7 +18,10 @@ settlements they share, and each settlement fitted once over every pass that ran
    fitted once, on the windows of every pass whose record covers it, whether that pass
    detected it or not, under one likelihood over the rail they all ran over
    (``passes.shared_noise_model``): one settlement, its centre in the chainage of the first
-   pass fitted, with that pass's position error.
+   pass fitted, with that pass's position error; where that is not the first pass, moved
+   onto the first pass's chainage by its final offset, whose standard deviation is added
+   (none where no joint fit with the first pass estimated it: the centre's std is then
+   left empty).
 
 What it leaves out: a joint detection statistic (the passes' statistics at one place
 together, thresholded by calibration on passes over one drawn rail), so a settlement
@@ -165,6 +168,16 @@ def scan_passes(records: Sequence[Record], *, false_alarm_rate: float | None = N
             o, sd = np.array(estimates[p]).T
             w = 1.0 / sd ** 2
             final[p], final_std[p] = float(np.sum(w * o) / np.sum(w)), float(np.sqrt(1.0 / w.sum()))
+    for row in rows:  # fitted without the first pass: onto its chainage by the final offset
+        r = row["passes_fitted"][0] if row["passes_fitted"] else 0
+        if r:
+            row["centre_m"] += final[r] - offsets[r]
+            row["centre_m_std"] = (math.hypot(row["centre_m_std"], final_std[r])
+                                   if np.isfinite(final_std[r]) else None)
+            if row["centre_m_std"] is None:
+                say(f"scan: the settlement at {row['centre_m']:.1f} m was fitted without the "
+                    f"first pass, and pass {r + 1}'s offset is not estimated: its centre's "
+                    "standard deviation is unknown")
     order = sorted(range(len(rows)), key=lambda i: rows[i]["centre_m"])
     info = {"passes": [r.source for r in records], "false_alarm_rate_per_pass": rate / K,
             "offsets_m": final.tolist(),
