@@ -121,10 +121,7 @@ def fit_detection(model: ScanModel, record: Record, det: Detection, spectrum, pi
     from ..profiles import CosineProfile, FreeProfile
 
     centre, wave = det.centre_m, det.wavelength_m
-    x = record.position
-    first = int(np.searchsorted(x, centre - 0.5 * wave - FIT_LEAD))
-    last = int(np.searchsorted(x, centre + 0.5 * wave + model.vehicle.wheelset_span + FIT_TAIL))
-    n = FIT_QUANTUM * int(math.ceil((last - first) / FIT_QUANTUM))
+    first, n = fit_window(record.position, centre, wave, model.vehicle.wheelset_span)
     if first < piece[0] or first + n > piece[1]:
         raise ValueError(f"its window (samples {first} to {first + n}) runs past the record's "
                          "end or a gap")
@@ -150,16 +147,29 @@ def fit_detection(model: ScanModel, record: Record, det: Detection, spectrum, pi
                      gls_rounds=FIT_FREE_GLS_ROUNDS, progress=None)
         return DetectionFit(result, first, shift)
     prof = CosineProfile(exp.coverage, count=count)
-    start = None
-    if count == 1:
-        lo, hi = exp.coverage
-        wl = min(max(wave, prof.wavelength_bounds[0] + 0.1), prof.wavelength_bounds[1] - 0.1)
-        c = min(max(centre - shift, lo + 0.5 * wl + 0.05), hi - 0.5 * wl - 0.05)
-        start = np.array([amplitude, wl, c])
+    start = cosine_start(prof, amplitude, wave, centre - shift) if count == 1 else None
     single = {"gls_starts": prof.basin_starts, "max_iter": FIT_LS_STEPS} if count == 1 else {}
     result = fit(exp, prof, start=start, noise=noise, ftol=FIT_FTOL,
                  max_rejections=FIT_MAX_REJECTIONS, progress=None, **single)
     return DetectionFit(result, first, shift)
+
+
+def fit_window(position, centre: float, wave: float, span: float) -> tuple[int, int]:
+    """``(first, n)``: the samples of a detection's fit, from ``FIT_LEAD`` before its section
+    (``centre`` +- ``wave`` / 2, m) until the rear wheelset (``span`` m behind) is ``FIT_TAIL``
+    past it, rounded up to whole ``FIT_QUANTUM`` samples; ``position`` (m) the record's."""
+    first = int(np.searchsorted(position, centre - 0.5 * wave - FIT_LEAD))
+    last = int(np.searchsorted(position, centre + 0.5 * wave + span + FIT_TAIL))
+    return first, FIT_QUANTUM * int(math.ceil((last - first) / FIT_QUANTUM))
+
+
+def cosine_start(prof, amplitude: float, wave: float, centre: float) -> np.ndarray:
+    """A one-cosine fit's start from a detection's template: its amplitude (m), its
+    wavelength and centre (m, model coordinates) moved inside ``prof``'s bounds."""
+    lo, hi = (float(v) for v in prof.window)
+    wl = min(max(wave, prof.wavelength_bounds[0] + 0.1), prof.wavelength_bounds[1] - 0.1)
+    c = min(max(centre, lo + 0.5 * wl + 0.05), hi - 0.5 * wl - 0.05)
+    return np.array([amplitude, wl, c])
 
 
 def response(model: ScanModel, record: Record, index: int, fitted: DetectionFit):

@@ -47,11 +47,10 @@ from .model import CENTRE
 from .pipeline import ScanResult, scan
 from .refinement import (
     FIT_FTOL,
-    FIT_LEAD,
     FIT_LS_STEPS,
     FIT_MAX_REJECTIONS,
-    FIT_QUANTUM,
-    FIT_TAIL,
+    cosine_start,
+    fit_window,
     fitted_columns,
     window_experiment,
 )
@@ -278,11 +277,8 @@ def _settlement(group, results, records, offsets, K, fit_detections, say):
     shift = period * round((centre - CENTRE) / period)
     exps, used = [], []
     for p, (res, rec) in enumerate(zip(results, records)):
-        span = res.model.vehicle.wheelset_span
-        x = rec.position + offsets[p]
-        first = int(np.searchsorted(x, centre - 0.5 * wave - FIT_LEAD))
-        last = int(np.searchsorted(x, centre + 0.5 * wave + span + FIT_TAIL))
-        n = FIT_QUANTUM * int(math.ceil((last - first) / FIT_QUANTUM))
+        first, n = fit_window(rec.position + offsets[p], centre, wave,
+                              res.model.vehicle.wheelset_span)
         if first <= 0 or first + n >= rec.n or not _without_gaps(rec.time[first:first + n]):
             continue
         exps.append(window_experiment(res.model, rec, first, n, shift - offsets[p]))
@@ -293,12 +289,10 @@ def _settlement(group, results, records, offsets, K, fit_detections, say):
     from ..fitting import fit
     from ..profiles import CosineProfile
 
-    lo = max(e.coverage[0] for e in exps)
-    hi = min(float(e.coverage[1]) for e in exps)
-    prof = CosineProfile((float(lo), hi))
-    wl = min(max(wave, prof.wavelength_bounds[0] + 0.1), prof.wavelength_bounds[1] - 0.1)
-    c = min(max(centre - shift, lo + 0.5 * wl + 0.05), hi - 0.5 * wl - 0.05)
-    start = np.array([min(max(lead["amplitude_mm"] * 1e-3, 1e-4), 0.05), wl, c])
+    prof = CosineProfile((max(float(e.coverage[0]) for e in exps),
+                          min(float(e.coverage[1]) for e in exps)))
+    start = cosine_start(prof, min(max(lead["amplitude_mm"] * 1e-3, 1e-4), 0.05), wave,
+                         centre - shift)
     try:
         result = fit(exps if len(exps) > 1 else exps[0], prof, start=start, ftol=FIT_FTOL,
                      max_rejections=FIT_MAX_REJECTIONS, max_iter=FIT_LS_STEPS,
