@@ -463,14 +463,14 @@ def write_scan(out, result, record, *, resolution: str, vehicle: str = "crh3",
     return summary
 
 
-PASSES_COLUMNS = SCAN_COLUMNS + ("passes_detected", "passes_fitted")
+PASSES_COLUMNS = SCAN_COLUMNS + ("joint_statistic", "passes_detected", "passes_fitted")
 
 
 def write_scan_passes(out, result, records, *, resolution: str, vehicle: str = "crh3",
                       metadata: list | None = None) -> dict:
     """Write a scan of repeated passes (``scan_passes``) into ``out``: settlements.csv (one
-    row per settlement, its joint fit's columns and the passes, 1-based, that detected
-    and fitted it), scan.json (those, each pass's offset and own scan) and one
+    row per settlement, its joint fit's columns, its joint statistic and the passes,
+    1-based, that detected and fitted it), scan.json (those, each pass's offset and own scan) and one
     scan_passN.png per pass; the summary. ``metadata``: each record's sidecar or None."""
     import csv
     import json
@@ -517,8 +517,9 @@ def write_scan_passes(out, result, records, *, resolution: str, vehicle: str = "
     summary = clean({
         "records": [r.source for r in records], "resolution": resolution, "vehicle": vehicle,
         "false_alarm_rate_per_km": result.false_alarm_rate,
-        "detection": "each pass at false_alarm_rate / passes (union bound: any pass's false "
-                     "alarms together at most the rate asked for, whatever their correlation)",
+        "detection": "each pass, and the passes' joint statistic where it was formed, at "
+                     "false_alarm_rate / their number (union bound: their false alarms "
+                     "together at most the rate asked for, whatever their correlation)",
         "positions": "the first pass's chainage: each pass's offset_m added to its positions",
         "detections": result.rows(), **result.info, "passes": passes})
     (out / "scan.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -46,9 +46,13 @@ def test_repeated_pass_scans_refuse_what_they_cannot_do(tmp_path, capsys):
                     position=80.0 + 80.0 * np.arange(100) / 500.0)
     with pytest.raises(ValueError, match="two or more records"):
         jt.scan_passes([rec])
+    with pytest.raises(ValueError, match=r"each of 5 statistics \(4 passes and their joint "
+                                         r"one\) is thresholded at 0.05 / 5 = 0.01 per km, "
+                                         r"which needs calibration_km >= 100; got 50"):
+        jt.scan_passes([rec] * 4, false_alarm_rate=0.05, calibration_km=50)
     with pytest.raises(ValueError, match=r"0.05 / 4 = 0.0125 per km, which needs "
                                          r"calibration_km >= 80; got 50"):
-        jt.scan_passes([rec] * 4, false_alarm_rate=0.05, calibration_km=50)
+        jt.scan_passes([rec] * 4, false_alarm_rate=0.05, calibration_km=50, joint=False)
     with pytest.raises(ValueError, match="one cosine per settlement|with one cosine"):
         jt.scan_passes([rec] * 2, profile="free")
     path = tmp_path / "a.csv"
@@ -92,6 +96,9 @@ def test_two_passes_over_one_rail_are_lined_up_and_fitted_together(tmp_path):
     assert len(near) == 1, rows
     row = near[0]
     assert row["passes_detected"] == "1;2" and row["passes_fitted"] == "1;2"
+    # the passes' joint statistic sees it too, and finds nothing that neither pass found
+    assert float(row["joint_statistic"]) > summary["joint"]["threshold"]
+    assert summary["joint"]["added"] == 0 and all(r["passes_detected"] for r in rows)
     offset, offset_std = summary["offsets_m"][1], summary["offsets_m_std"][1]
     assert abs(offset - 2.4) <= min(0.3, 3.0 * offset_std), (offset, offset_std)
     assert abs(float(row["centre_m"]) - 230.0) < 1.0

@@ -367,9 +367,13 @@ def _scan_passes(args, track, modes, dt) -> int:
           f"rate {result.false_alarm_rate:g} per km over them all); offsets "
           + ", ".join(f"{o:+.2f}" + ("" if not np.isfinite(sd) else f" +- {sd:.2g}")
                       for o, sd in zip(result.offsets[1:], result.offsets_std[1:])) + " m")
+    if result.info.get("joint"):
+        print(f"the passes' joint statistic: threshold LR {result.info['joint']['threshold']:.4g}, "
+              f"{result.info['joint']['added']} settlement(s) found by it alone")
     for row in result.detections:
-        _print_settlement(row, "detected in passes "
-                               f"{', '.join(str(p + 1) for p in row['passes_detected'])}, "
+        found = (f"detected in passes {', '.join(str(p + 1) for p in row['passes_detected'])}"
+                 if row["passes_detected"] else "detected by the passes together")
+        _print_settlement(row, f"{found} (joint LR {row.get('joint_statistic', 0.0):.3g}), "
                                "fitted over "
                                f"{', '.join(str(p + 1) for p in row['passes_fitted']) or 'none'}")
     print(f"wrote {args.out}/settlements.csv, scan.json, scan_pass*.png")

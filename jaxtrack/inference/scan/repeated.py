@@ -2,11 +2,14 @@
 settlements they share, and each settlement fitted once over every pass that ran over it.
 
 1. **Detection.** Each of the K passes is scanned (``scan``, detection only) at
-   ``false_alarm_rate / K``: by the union bound, settlement-free line raises a false alarm
-   in one pass or another at most ``false_alarm_rate`` times per km, whatever the passes'
-   correlation (they ran over one rail, so their false alarms at one place are correlated).
-   A settlement's ``false_alarm_probability`` is K times the smallest of its passes' (at
-   most 1).
+   ``false_alarm_rate / (K + 1)``, and so is the passes' joint statistic (``joint``: one
+   amplitude under every pass, generalised least squares over their matched filters with
+   their correlation over one rail, thresholded on passes drawn over one rail): by the
+   union bound, settlement-free line raises a false alarm in one of the K + 1 at most
+   ``false_alarm_rate`` times per km, whatever their correlation. A settlement's
+   ``false_alarm_probability`` is K + 1 times the smallest of its statistics' (at most 1).
+   A joint peak more than a window's reach from every pass's detections is a settlement
+   that none found alone; nearer, it is theirs (side lobes).
 2. **Lining up.** A pass's chainage offset is what its positions need added to be the
    first pass's chainage. First the offset within ``MAX_OFFSET`` that puts the most of its
    detections at the place of one of the first pass's (``detection.at_place``), refined
@@ -23,12 +26,10 @@ settlements they share, and each settlement fitted once over every pass that ran
    (none where no joint fit with the first pass estimated it: the centre's std is then
    left empty).
 
-What it leaves out: a joint detection statistic (the passes' statistics at one place
-together, thresholded by calibration on passes over one drawn rail), so a settlement
-under every pass's own threshold is missed even where the passes together would find it;
-passes in opposite directions (every pass's positions must increase); a pass's offset
-that changes along the record, beyond what each settlement's own fit estimates there; a
-settlement grown between passes (the network's business).
+What it leaves out: a settlement that only the joint statistic finds within a window's
+reach of a detected one; passes in opposite directions (every pass's positions must
+increase); a pass's offset that changes along the record, beyond what each settlement's
+own fit estimates there; a settlement grown between passes (the network's business).
 """
 
 from __future__ import annotations
@@ -42,8 +43,10 @@ import jax
 import numpy as np
 
 from ...record import MAX_STEP_RATIO, Record
+from .calibration import exceedance, threshold
 from .detection import at_place
-from .model import CENTRE
+from .joint import calibrate_joint, joint_statistic, on_grid, pass_statistics, pick
+from .model import CENTRE, TEMPLATE_AMPLITUDE, local_speed
 from .pipeline import ScanResult, scan
 from .refinement import (
     FIT_FTOL,
@@ -74,9 +77,11 @@ class PassesScanResult:
     """One dict per settlement: the settlements.csv columns of its joint fit (or of its
     strongest detection, unfitted), ``passes_detected`` and ``passes_fitted`` (0-based
     pass indices), ``statistic_per_pass`` (0 where a pass did not detect it),
-    ``offsets_m`` and ``offsets_m_std`` (the fit's, per pass fitted), ``bias_per_pass``."""
+    ``offsets_m`` and ``offsets_m_std`` (the fit's, per pass fitted), ``bias_per_pass``,
+    ``joint_statistic`` (the passes' joint LR at its place)."""
     passes: list[ScanResult]
-    """Each pass's own scan (at ``false_alarm_rate / K``)."""
+    """Each pass's own scan (at ``false_alarm_rate / (K + 1)``; / K without the joint
+    statistic)."""
     offsets: np.ndarray
     """(K,) m added to each pass's positions to put them on the first pass's chainage."""
     offsets_std: np.ndarray
@@ -94,7 +99,7 @@ class PassesScanResult:
 
 
 def scan_passes(records: Sequence[Record], *, false_alarm_rate: float | None = None,
-                key: KeyLike | None = None, fit_detections: bool = True,
+                key: KeyLike | None = None, fit_detections: bool = True, joint: bool = True,
                 filters: Sequence[Filter] | Sequence[Sequence[Filter]] = (),
                 progress: Callable[[str], object] | None = print,
                 **settings: Any) -> PassesScanResult:
@@ -109,6 +114,8 @@ def scan_passes(records: Sequence[Record], *, false_alarm_rate: float | None = N
             over the passes.
         fit_detections: fit each settlement over the passes (False: detection and the
             matched detections' offsets only).
+        joint: detect on the passes' joint statistic too (``joint``; False: on each
+            pass's own alone, each at ``false_alarm_rate / K``).
         filters: the acquisition's filters, one sequence for every pass or one per pass.
         progress: called with progress lines (None: silent).
         **settings: ``scan``'s other arguments (vehicle, track, modes, dt, contact, sensor,
@@ -130,17 +137,20 @@ def scan_passes(records: Sequence[Record], *, false_alarm_rate: float | None = N
                          f"(their offsets estimated with it); got profile {profile!r}")
     rate = DEFAULT_FALSE_ALARM_RATE if false_alarm_rate is None else float(false_alarm_rate)
     km = settings.get("calibration_km", DEFAULT_CALIBRATION_KM)
-    if rate > 0.0 and math.floor(rate / K * km) < 1:
-        raise ValueError(f"false_alarm_rate: each of {K} passes is scanned at {rate:g} / {K} = "
-                         f"{rate / K:g} per km, which needs calibration_km >= "
-                         f"{math.ceil(K / rate)}; got {km}")
+    tests = K + 1 if joint else K  # the passes' own statistics and the joint one
+    if rate > 0.0 and math.floor(rate / tests * km) < 1:
+        raise ValueError(f"false_alarm_rate: each of {tests} statistics ({K} passes"
+                         f"{' and their joint one' if joint else ''}) is thresholded at "
+                         f"{rate:g} / {tests} = {rate / tests:g} per km, which needs "
+                         f"calibration_km >= {math.ceil(tests / rate)}; got {km}")
     per_pass = _per_pass_filters(filters, K)
     say = progress if progress is not None else (lambda *a, **k: None)
-    keys = jax.random.split(jax.random.PRNGKey(0) if key is None else key, K)
+    keys = jax.random.split(jax.random.PRNGKey(0) if key is None else key, K + 1)
     results = []
     for p, (rec, k, flt) in enumerate(zip(records, keys, per_pass)):
-        say(f"pass {p + 1} of {K} ({rec.source}): scanned at {rate / K:g} false alarms per km")
-        results.append(scan(rec, false_alarm_rate=rate / K, key=k, fit_detections=False,
+        say(f"pass {p + 1} of {K} ({rec.source}): scanned at {rate / tests:g} false alarms per "
+            "km")
+        results.append(scan(rec, false_alarm_rate=rate / tests, key=k, fit_detections=False,
                             filters=flt, progress=_prefixed(say, f"  pass {p + 1}: "),
                             **settings))
     offsets, matched = _rough_offsets(results)
@@ -148,12 +158,17 @@ def scan_passes(records: Sequence[Record], *, false_alarm_rate: float | None = N
         say(f"pass {p + 1}: offset {offsets[p]:+.2f} m from {matched[p]} detection(s) matched "
             "with the first pass's" if matched[p] else
             f"pass {p + 1}: no detection matches the first pass's; taken as located (offset 0)")
-    groups = _groups(results, offsets)
+    groups = [(g[0][1], g) for g in _groups(results, offsets)]
     smoothed = [rec.smoothed() for rec in records]
+    together = (_joint(results, smoothed, offsets, groups, keys[K], rate / tests, km, say)
+                if joint else None)
     rows, fits = [], []
     estimates = [[] for _ in range(K)]
-    for g in groups:
-        row, fitted = _settlement(g, results, smoothed, offsets, K, fit_detections, say)
+    for i, (lead, g) in enumerate(groups):
+        row, fitted = _settlement(lead, g, results, smoothed, offsets, tests, fit_detections,
+                                  say)
+        if together is not None:
+            row["joint_statistic"] = together["statistics"][i]
         rows.append(row)
         fits.append(fitted)
         if fitted is not None and fitted.offsets is not None and row["passes_fitted"][0] == 0:
@@ -178,7 +193,8 @@ def scan_passes(records: Sequence[Record], *, false_alarm_rate: float | None = N
                     f"first pass, and pass {r + 1}'s offset is not estimated: its centre's "
                     "standard deviation is unknown")
     order = sorted(range(len(rows)), key=lambda i: rows[i]["centre_m"])
-    info = {"passes": [r.source for r in records], "false_alarm_rate_per_pass": rate / K,
+    info = {"passes": [r.source for r in records], "false_alarm_rate_per_pass": rate / tests,
+            "joint": None if together is None else together["info"],
             "offsets_m": final.tolist(),
             "offsets_m_std": [None if not np.isfinite(s) else float(s) for s in final_std],
             "matched_detections": matched,
@@ -258,21 +274,24 @@ def _groups(results, offsets):
     return groups
 
 
-def _settlement(group, results, records, offsets, K, fit_detections, say):
-    """``(row, fit)``: a group's settlements.csv row and its joint fit (None: not fitted)."""
-    p0, lead = group[0]
+def _settlement(lead, group, results, records, offsets, tests, fit_detections, say):
+    """``(row, fit)``: the settlements.csv row and joint fit (None: not fitted) of a group of
+    detections (``(pass, row)``, on the first pass's chainage; empty for a settlement that
+    the joint statistic alone found) led by ``lead`` (its strongest detection's row)."""
+    K = len(results)
     stats = [0.0] * K
     for p, row in group:
         stats[p] = float(row["statistic"])
-    probability = min(1.0, K * min(row["false_alarm_probability"] for _, row in group))
+    probability = min(1.0, tests * min([lead["false_alarm_probability"]]
+                                       + [row["false_alarm_probability"] for _, row in group]))
     out = {k: lead[k] for k in ("centre_m", "amplitude_mm", "wavelength_m")}
-    out.update(statistic=max(stats), false_alarm_probability=probability,
+    out.update(statistic=max(stats + [lead["statistic"]]), false_alarm_probability=probability,
                passes_detected=sorted(p for p, _ in group), statistic_per_pass=stats,
                passes_fitted=[], fit_converged=None)
     if not fit_detections:
         return out, None
     centre, wave = lead["centre_m"], lead["wavelength_m"]
-    model = results[p0].model
+    model = results[0].model
     period = float(model.track.period)
     shift = period * round((centre - CENTRE) / period)
     exps, used = [], []
@@ -318,6 +337,55 @@ def _settlement(group, results, records, offsets, K, fit_detections, say):
                bias_per_pass=list(result.bias) if isinstance(result.bias, tuple) else
                [result.bias])
     return out, result
+
+
+def _joint(results, records, offsets, groups, key, rate, km, say):
+    """The passes' joint statistic (``joint``): its threshold, from passes drawn over one
+    rail at ``rate`` per km; its value at each group's place (``statistics``); and the
+    settlements it alone finds, more than a window's reach from every group (nearer, a peak
+    is a detected settlement's side lobe), appended to ``groups`` as leads without
+    detections."""
+    models = [r.model for r in results]
+    levels = [(r.noise_levels["final"]["irregularity_scale"],
+               r.noise_levels["final"]["sensor_std_m_s2"] ** 2) for r in results]
+    speeds = [float(np.median(local_speed(rec.time, rec.position, span=0.5))) for rec in records]
+    # each pass located as a whole to its positions' error: the draws shift it that much
+    align = [float(np.sqrt(np.mean(np.square(rec.position_std(rec.time))))) for rec in records]
+    reach = min(m.reach for m in models)
+    C, heights = calibrate_joint(models, levels, speeds, align, key, calibration_km=km,
+                                 reach=reach)
+    limit = threshold(heights, rate)
+    grid, z, mu = on_grid([pass_statistics(m, rec, lv, o) for m, rec, lv, o in
+                           zip(models, records, levels, offsets)],
+                          min(v / m.rate for m, v in zip(models, speeds)))
+    T, which, amp = joint_statistic(z, mu, C)
+    waves = models[0].wavelengths
+    statistics = []
+    for lead, _ in groups:
+        near = at_place(np.abs(grid - lead["centre_m"]), lead["wavelength_m"], waves[which])
+        statistics.append(float(T[near].max()) if near.any() else 0.0)
+    added = 0
+    for k in pick(grid, T, reach, floor=limit):
+        if any(abs(grid[k] - lead["centre_m"]) < reach for lead, _ in groups):
+            continue
+        groups.append(({"centre_m": float(grid[k]), "wavelength_m": float(waves[which[k]]),
+                        "amplitude_mm": 1e3 * TEMPLATE_AMPLITUDE * float(amp[k]),
+                        "statistic": float(T[k]),
+                        "false_alarm_probability": exceedance(heights, float(T[k]))}, []))
+        statistics.append(float(T[k]))
+        added += 1
+        say(f"scan: the passes' joint statistic finds a settlement at {grid[k]:.1f} m (LR "
+            f"{T[k]:.4g}, threshold {limit:.4g}) that no pass found alone")
+    G = len(waves)
+    info = {"threshold": limit, "false_alarm_rate": rate, "calibration_km": int(km),
+            "speeds_m_s": speeds, "alignment_std_m": align, "added": added,
+            "wavelengths_m": [float(w) for w in waves],
+            "mean_correlation": [float((C[g].sum() - np.trace(C[g]))
+                                       / max(1, C[g].size - len(C[g]))) for g in range(G)],
+            "description": "one amplitude under every pass, generalised least squares over "
+                           "the passes' matched filters with their correlation over one rail; "
+                           "threshold from passes drawn over one rail"}
+    return {"statistics": statistics, "info": info}
 
 
 def _without_gaps(t):
