@@ -374,9 +374,10 @@ def _is_free(profile):
 
 
 def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3",
-              metadata: list | None = None) -> dict:
+              metadata: list | None = None, bootstrap=None) -> dict:
     """Write fit.json, profile.csv (free profiles) and the two PNGs into ``out``; the summary.
-    ``metadata``: each record's sidecar (``RecordMetadata.describe``; None where it has none)."""
+    ``metadata``: each record's sidecar (``RecordMetadata.describe``; None where it has none);
+    ``bootstrap``: the fit's ``inference.bootstrap.Bootstrap``, if made."""
     import csv
     import json
     import pathlib
@@ -389,6 +390,8 @@ def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3",
     summary = fit_summary(result, exp, resolution=resolution, vehicle=vehicle)
     if metadata is not None and any(m is not None for m in metadata):
         summary["metadata"] = metadata[0] if len(metadata) == 1 else metadata
+    if bootstrap is not None:
+        summary["bootstrap"] = _bootstrap_summary(bootstrap, summary.get("position_std_m"))
     if isinstance(result.profile, FreeProfile):
         with open(out / "profile.csv", "w", newline="") as fh:
             w = csv.writer(fh)
@@ -399,6 +402,24 @@ def write_fit(out, result, exp, *, resolution: str, vehicle: str = "crh3",
     plot_fit_acceleration(result, exp, out / "fit_acceleration.png")
     plot_fit_profile(result, out / "fit_profile.png")
     return summary
+
+
+def _bootstrap_summary(boot, position_std) -> dict:
+    """fit.json's ``bootstrap``: its stds in mm and m (the centre's with the positions' std,
+    as the fit's), one per cosine, beside the linearised GLS ones at the same point."""
+    count = boot.std.size // 3
+    out = {"draws": int(boot.steps.shape[0]),
+           "description": "linearised parametric bootstrap: fresh rails under every pass at "
+                          "the fitted settlement, the full model (inference.bootstrap)"}
+    at = np.atleast_1d(0.0 if position_std is None else position_std)
+    for j, key in enumerate(("amplitude_mm", "wavelength_m", "centre_m")):
+        for name, sd in (("", boot.std), ("gls_", boot.gls_std)):
+            v = (1e3 if j == 0 else 1.0) * sd.reshape(count, 3)[:, j]
+            if j == 2:
+                v = np.hypot(v, at)
+            out[f"{name}{key}_std"] = (_json_float(v[0]) if count == 1
+                                       else [_json_float(x) for x in v])
+    return out
 
 
 def _json_float(v):

@@ -149,6 +149,9 @@ def _cmd_fit(args) -> int:
     from ..summary import write_fit
 
     kind, count = _parse_profile(args.profile)
+    if args.bootstrap and (kind != "cosine" or args.noise == "white"):
+        raise ValueError("--bootstrap draws rails at the correlated-noise fit's irregularity "
+                         "level: a cosine profile and --noise correlated or independent")
     if args.align_passes and (len(args.record) < 2 or kind != "cosine" or args.noise == "white"):
         raise ValueError("--align-passes lines up several records of a cosine profile under "
                          "the correlated noise model: give two or more records, a cosine "
@@ -231,13 +234,25 @@ def _cmd_fit(args) -> int:
                  max_iter=args.max_iter, adam_steps=args.adam_steps, align=args.align_passes,
                  **basins)
 
+    boot = None
+    if args.bootstrap:
+        from ..inference.bootstrap import bootstrap
+
+        print(f"bootstrap over {args.bootstrap} rails ...")
+        boot = bootstrap(exp, result.profile, result.params, result.noise, draws=args.bootstrap)
     summary = write_fit(args.out, result, exp, resolution=args.resolution, vehicle=args.vehicle,
-                        metadata=metadata)
+                        metadata=metadata, bootstrap=boot)
+    def sds(value):  # one std, one per cosine, or undetermined (None)
+        return ", ".join("undetermined" if v is None else f"{v:.2g}"
+                         for v in (value if isinstance(value, list) else [value]))
+
     for key in ("amplitude_mm", "wavelength_m", "centre_m"):
         vals, stds = np.atleast_1d(summary[key]), np.atleast_1d(summary[key + "_std"])
         shown = ", ".join(f"{v:.6g}" + ("" if s is None else f" ± {s:.2g}")
                           for v, s in zip(vals, stds))
         print(f"  {key:14s} {shown}  (± 1 std: {summary['uncertainty']['short']})")
+        if boot is not None:
+            print(f"  {'':14s} bootstrap std {sds(summary['bootstrap'][key + '_std'])}")
     for k, entry in enumerate(summary["passes"][1:] if result.offsets is not None else ()):
         print(f"  pass {k + 2} offset {entry['offset_m']:+.3f} ± {entry['offset_m_std']:.2g} m "
               "(added to its positions: the first pass's chainage)")
@@ -250,10 +265,6 @@ def _cmd_fit(args) -> int:
                 [] if len(per) == 1 else [f"channel {j + 1}"]))
             print(f"  sensor bias{f' ({where})' if where else ''} "
                   f"{b['bias_m_s2']:.4g} ± {b['bias_m_s2_std']:.2g} m/s^2{drift}")
-    def sds(value):  # one std, one per cosine, or undetermined (None)
-        return ", ".join("undetermined" if v is None else f"{v:.2g}"
-                         for v in (value if isinstance(value, list) else [value]))
-
     for row in summary.get("channels", {}).get("alone", []):
         print(f"  channel at {row['sensor_offset_m']:+g} m alone: amplitude ± "
               f"{sds(row['amplitude_mm_std'])} mm, wavelength ± {sds(row['wavelength_m_std'])} "
@@ -486,6 +497,11 @@ def fit_args(p):
                    help="several records: estimate each later pass's chainage offset with the "
                         "settlement (cosine profiles, correlated noise), reported in fit.json "
                         "(passes[].offset_m) with its std, its uncertainty in the settlement's")
+    p.add_argument("--bootstrap", type=int, default=0, metavar="RAILS",
+                   help="a parametric bootstrap of the correlated-noise fit over RAILS fresh "
+                        "rails (>= 8; 64: stds to +-9 %%): fit.json's bootstrap, honest where "
+                        "the rail's response near the settlement is not the unsettled "
+                        "track's (several passes over one rail)")
     p.add_argument("--method", choices=("lm", "lbfgs"), default="lm",
                    help="least-squares optimiser: lm (default; Levenberg-Marquardt, a few "
                         "steps for a few parameters) or lbfgs (Adam warm-up, then optax's "
