@@ -112,9 +112,10 @@ class Motion:
         return dataclasses.replace(self, coef=self.coef + dx)
 
     def in_chainage(self, offset: float, scale: float) -> Motion:
-        """The motion of the positions ``offset + scale x`` (m): a linear map of the spline."""
+        """The motion of the positions ``offset + scale x`` (m): a linear map of the spline
+        (``scale`` < 0 mirrors it)."""
         return dataclasses.replace(self, coef=offset + scale * self.coef,
-                                   cov=scale**2 * self.cov, error=scale * self.error)
+                                   cov=scale**2 * self.cov, error=abs(scale) * self.error)
 
     def position_std(self, t: RealArrayLike) -> np.ndarray:
         """m, the smoothed position's standard deviation at ``t`` (s)."""
@@ -197,8 +198,9 @@ def smooth_motion(t: RealArrayLike, x: RealArrayLike, *, error: float | None = N
     v = empty.basis(t, 1) @ coef
     if np.min(v) <= 0.0:
         row = int(np.argmin(v))
-        raise ValueError(f"{source}: position_m must increase with time (the train runs in +x); "
-                         f"the smoothed speed is {v[row]:.3g} m/s at row {row + first_row}")
+        raise ValueError(f"{source}: position_m must run one way through the record (the "
+                         f"train may not stop or reverse in it); the smoothed speed is "
+                         f"{v[row]:.3g} m/s at row {row + first_row}")
     tau = _integrated_autocorrelation(r)
     return Motion(t0, float(spacing), coef, tau * cov, sigma, tau)
 

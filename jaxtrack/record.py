@@ -117,9 +117,8 @@ class Record:
             return self.motion
         if self.position is None:
             raise ValueError(f"{self.source} has no position_m column")
-        return smooth_motion(self.time, self.position, error=self.position_error,
-                             source=self.source, unstated_limit=MAX_POSITION_DEVIATION,
-                             first_row=self.first_row)
+        return _smooth(self.time, self.position, error=self.position_error, source=self.source,
+                       first_row=self.first_row)
 
     def in_chainage(self, offset: float = 0.0, scale: float = 1.0) -> Record:
         """This record with its positions ``offset + scale * position_m`` (m): an odometer's
@@ -139,6 +138,23 @@ class Record:
         return dataclasses.replace(self, position=offset + scale * self.position,
                                    position_error=error, motion=motion, position_drift=drift)
 
+    @property
+    def runs_backwards(self) -> bool:
+        """Whether the positions fall over the record: a pass towards decreasing chainage
+        (``mirrored``)."""
+        return self.position is not None and bool(self.position[-1] < self.position[0])
+
+    def mirrored(self, about: float) -> Record:
+        """This record with its positions ``about - position_m`` (m): a pass towards
+        decreasing chainage in the mirrored coordinate in which it runs forwards (the
+        model's, ``Experiment.mirror``); errors, drift and scale error unchanged."""
+        if not math.isfinite(about):
+            raise ValueError(f"the mirror point must be finite (m); got {about!r}")
+        if self.position is None:
+            raise ValueError(f"{self.source} has no position_m column to mirror")
+        motion = None if self.motion is None else self.motion.in_chainage(about, -1.0)
+        return dataclasses.replace(self, position=about - self.position, motion=motion)
+
     def with_position_log(self, t: RealArrayLike, x: RealArrayLike, *,
                           error: float | None = None, source: str = "positions") -> Record:
         """This record with its positions from a separate log: fixes ``x`` (m) at times ``t``
@@ -154,8 +170,7 @@ class Record:
             raise ValueError(f"{source} covers t = {t[0]:.6g} to {t[-1]:.6g} s; the samples of "
                              f"{self.source} run from {lo:.6g} to {hi:.6g} s: the position log "
                              "must span the record (same clock)")
-        motion = smooth_motion(t, x, error=error, source=source,
-                               unstated_limit=MAX_POSITION_DEVIATION)
+        motion = _smooth(t, x, error=error, source=source)
         return dataclasses.replace(self, position=motion.position(self.time),
                                    position_error=error, motion=motion)
 
@@ -255,8 +270,9 @@ class Record:
         if np.min(v) <= 0.0:
             row = int(np.argmin(v))
             raise ValueError(f"{self.source}: position_m must increase with time (the train "
-                             f"runs in +x); its smoothed speed is {v[row]:.3g} m/s at row "
-                             f"{row + self.first_row}")
+                             f"runs in +x; a pass towards decreasing chainage runs in its "
+                             f"mirror, Record.mirrored); its smoothed speed is {v[row]:.3g} m/s "
+                             f"at row {row + self.first_row}")
         for name, given, fitted, unit, tol in (("speed", speed, v0, "m/s", 0.01 * v0),
                                                ("x0", x0, x0_fit, "m", MAX_POSITION_DEVIATION)):
             if given is not None and abs(float(given) - fitted) > tol:
@@ -269,6 +285,15 @@ class Record:
         """(lowest, highest) speed of the leading wheelset over the record (m/s)."""
         v0, _, acc, jerk = self.kinematics(speed, x0)
         return speed_range(self.elapsed, v0, acc, jerk)
+
+
+def _smooth(t, x, *, error, source, first_row=2) -> Motion:
+    """``smooth_motion`` of positions that rise or (a pass towards decreasing chainage)
+    fall over the record."""
+    sign = -1.0 if x[-1] < x[0] else 1.0
+    motion = smooth_motion(t, sign * x, error=error, source=source,
+                           unstated_limit=MAX_POSITION_DEVIATION, first_row=first_row)
+    return motion if sign > 0 else motion.in_chainage(0.0, -1.0)
 
 
 def speed_range(t: RealArrayLike, v0: float, acc: float, jerk: float) -> tuple[float, float]:

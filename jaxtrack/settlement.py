@@ -34,6 +34,7 @@ __all__ = [
     "SettlementSum",
     "FreeFormSettlement",
     "UniformSettlement",
+    "MirroredSettlement",
     "as_settlement",
     "check_on_track",
 ]
@@ -181,6 +182,30 @@ class UniformSettlement(AbstractSettlement):
 
     section = None
     shortest = math.inf
+
+
+@pytree_dataclass
+class MirroredSettlement(AbstractSettlement):
+    """``inner`` read in the mirrored coordinate ``x = about - chainage``: the settlement as
+    a train running towards decreasing chainage meets it, in the model's coordinate (where
+    every train runs in +x)."""
+
+    inner: AbstractSettlement
+    """The settlement in the line's chainage."""
+    about: float = 0.0
+    """m: the model's ``x`` is ``about - chainage``."""
+
+    def __call__(self, x: Float[ArrayLike, "*shape"]) -> Float[Array, "*shape"]:
+        return self.inner(self.about - jnp.asarray(x))
+
+    @property
+    def section(self):
+        section = self.inner.section
+        return None if section is None else (self.about - section[1], self.about - section[0])
+
+    @property
+    def shortest(self):
+        return self.inner.shortest
 
 
 def as_settlement(settlement):

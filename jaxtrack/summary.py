@@ -304,14 +304,16 @@ def _position_std_at(passes, centres, *, lined_up=False):
         if rec.position is None:
             return None
         motion = rec.smoothed_motion()
-        per_pass.append(rec.position_std(np.interp(centres, motion.position(rec.time),
-                                                   rec.time)))
+        per_pass.append(rec.position_std(np.interp(e.chainage(np.asarray(centres)),
+                                                   motion.position(rec.time), rec.time)))
     return np.sqrt(np.sum(np.square(per_pass), axis=0)) / len(per_pass)
 
 
 def _pass_summary(e) -> dict:
     return dict(speed_kmh=3.6 * e.speed, speed_range_kmh=[3.6 * v for v in e.speed_range],
-                acceleration_m_s2=e.acceleration, x0_m=e.x0, sensor_offset_m=e.sensor_offset,
+                acceleration_m_s2=e.acceleration, x0_m=float(e.chainage(e.x0)),
+                direction="increasing chainage" if e.mirror is None else "decreasing chainage",
+                sensor_offset_m=e.sensor_offset,
                 sensor_car=e.sensor_car,
                 band_hz=None if e.band is None else list(e.band),
                 filters=[f.describe() for f in e.filters])

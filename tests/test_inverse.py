@@ -346,7 +346,7 @@ def test_a_record_with_a_gap_is_refused_with_its_rows():
 def test_a_record_whose_train_stops_is_refused():
     t = np.arange(400) / 500.0
     pos = X0 + 0.3 * t - 0.5 * 1.0 * t**2  # stops at 0.3 s and would reverse
-    with pytest.raises(ValueError, match="must increase with time"):
+    with pytest.raises(ValueError, match="must run one way through the record"):
         Record(time=t, acc=np.zeros(400), position=pos).kinematics()
 
 

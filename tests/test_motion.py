@@ -94,7 +94,7 @@ def test_a_jump_is_refused_with_its_row_noise_is_not():
 def test_a_train_that_stops_and_reverses_is_refused():
     t = np.arange(0.0, 20.0, 0.1)
     x = 100.0 + 5.0 * t - 0.5 * 0.5 * t**2  # stops at 10 s, then runs back
-    with pytest.raises(ValueError, match="must increase with time .* smoothed speed is -"):
+    with pytest.raises(ValueError, match="must run one way through the record .* smoothed speed is -"):
         smooth_motion(t, x, error=0.05)
 
 

@@ -213,7 +213,8 @@ def test_the_centre_s_position_error_is_the_first_pass_s_when_the_passes_are_lin
     t = np.arange(400) / RATE
     passes = [SimpleNamespace(record=Record(time=t, acc=np.zeros(t.size),
                                             position=X0 + SPEED * t, position_error=1e-3,
-                                            position_drift=drift))
+                                            position_drift=drift),
+                              chainage=lambda x: x)
               for drift in (0.3, 0.6, 0.2)]
     centre = np.array([X0 + SPEED * 1.0])
     np.testing.assert_allclose(_position_std_at(passes, centre, lined_up=True), 0.3, rtol=1e-3)

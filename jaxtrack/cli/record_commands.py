@@ -114,6 +114,17 @@ def _synth_section(args, settlement, track, modes, dt, contact, key_irr, key_noi
                       acceleration=-args.braking_m_s2)
 
 
+def _track_for(record, track, joint):
+    """The model track of ``record``: ``track``, or for a pass towards decreasing chainage
+    (``Experiment.from_record`` mirrors it about its first plus last position) the track
+    with its slab joints mirrored, so that every pass meets the joints where the line has
+    them (``--joint-m``, or the layout's own from ``x_start``)."""
+    if not record.runs_backwards:
+        return track
+    about = float(record.position[0] + record.position[-1])
+    return track.with_joint_at(about - (track.x_start if joint is None else joint))
+
+
 def _parse_profile(spec):
     if spec in ("cosine", "free"):
         return spec, 1
@@ -192,7 +203,8 @@ def _cmd_fit(args) -> int:
                 print(f"note: {record.source} has no position_m column; assuming "
                       f"{' and '.join(assumed)}")
         passes.append(Experiment.from_record(
-            record, speed=speed, x0=x0, track=track, vehicle=vehicle_of(args), modes=modes, dt=dt,
+            record, speed=speed, x0=x0, track=_track_for(record, track, args.joint_m),
+            vehicle=vehicle_of(args), modes=modes, dt=dt,
             contact=SmoothContact(1e-3 * args.smooth_width_mm),
             sensor_offset=args.sensor_offset_m if channels is None else
             tuple(o for _, o in channels), sensor_car=args.sensor_car, band=band,
@@ -215,7 +227,8 @@ def _cmd_fit(args) -> int:
         profile = CosineProfile(window, count=count, wavelength_range=waves)
     for e in passes:
         print(f"{e.record.source}: {e.record.n} samples over {e.record.elapsed[-1]:.3f} s, "
-              f"{_speeds(e)}, x0 = {e.x0:.4g} m")
+              f"{_speeds(e)}, x0 = {e.chainage(e.x0):.4g} m"
+              + ("" if e.mirror is None else ", towards decreasing chainage"))
     print(f"fitting {args.profile} over [{window[0]:.4g}, {window[1]:.4g}] m "
           f"({profile.n_params} parameters) to {len(passes)} record(s), noise {args.noise}")
     start = None

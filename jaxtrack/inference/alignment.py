@@ -37,10 +37,11 @@ _FTOL = 1e-5
 
 def moved_by(passes, offsets):
     """The passes with each later one's positions moved by its offset (m): the model runs
-    where the first pass's chainage puts it."""
+    where the first pass's chainage puts it (a mirrored pass's model coordinate runs the
+    other way, so its start moves back)."""
     out = [passes[0]]
     for e, o in zip(passes[1:], offsets):
-        moved = dataclasses.replace(e, x0=e.x0 + float(o))
+        moved = dataclasses.replace(e, x0=e.x0 + (-1.0 if e.mirror is not None else 1.0) * float(o))
         moved._check_on_track()
         out.append(moved)
     return tuple(out)

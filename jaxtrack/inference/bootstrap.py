@@ -94,8 +94,9 @@ def bootstrap(exp, profile, params, noise, *, draws: int = DEFAULT_DRAWS,
         base.append(np.asarray(m))
     Jw = weigh(Js)
     cov0 = inverse_information(Jw.T @ Jw)
-    lo = min(float(e.track.x_start) for e in passes)
-    hi = max(float(e.track.x_end) for e in passes)
+    ends = [sorted(float(e.chainage(v)) for v in (e.track.x_start, e.track.x_end))
+            for e in passes]  # each pass's track in the line's chainage
+    lo, hi = min(a for a, _ in ends), max(b for _, b in ends)
     kappa, dk = wavenumbers()
     rows = [pass_rows(e, kappa, dk) for e in passes]  # the linear response, per coefficient
     x = lo + _RAIL_DX * np.arange(int(math.ceil((hi - lo) / _RAIL_DX)) + 1)
@@ -117,8 +118,11 @@ def bootstrap(exp, profile, params, noise, *, draws: int = DEFAULT_DRAWS,
             # the rail's response at the fitted settlement less the unsettled track's, both
             # started from rest on it (their start transients cancel): what the settlement
             # changes in the response; and the unsettled track's stationary response, linear
-            settled = (np.asarray(_run(pd, root * rail, settlement, x0=lo))
-                       - np.asarray(_run(pd, root * rail, flat, x0=lo)))
+            # (a mirrored pass reads the rail backwards, from the grid's far end)
+            seen, x0 = ((rail, lo) if passes[j].mirror is None
+                        else (rail[::-1], float(passes[j].chainage(x[-1]))))
+            settled = (np.asarray(_run(pd, root * seen, settlement, x0=x0))
+                       - np.asarray(_run(pd, root * seen, flat, x0=x0)))
             linear = root * (F.real @ a + F.imag @ b)
             sensor = nm.sensor_std * np.asarray(jax.random.normal(
                 jax.random.fold_in(k_sensor, j), m.shape))

@@ -31,7 +31,7 @@ from ..fixed_point import RESULTS
 from ..modal import ModeCounts
 from ..record import Record, speed_range
 from ..scenario import Scenario
-from ..settlement import check_on_track
+from ..settlement import MirroredSettlement, check_on_track
 from ..track import Track
 from ..vehicle import AbstractVehicle, Vehicle
 from . import bias as _bias
@@ -70,8 +70,11 @@ class Experiment:
     bias the comparison profiles out (a bias drifting linearly by default; none with a
     band-pass, which removes the mean itself). The model follows the record's smoothed
     positions (``Record.kinematics``: speed, x0, acceleration and jerk at the first
-    sample); without positions it runs at the given constant speed. Build with
-    ``Experiment.from_record``.
+    sample); without positions it runs at the given constant speed. A pass towards
+    decreasing chainage (positions that fall) runs in its mirror ``x = mirror - chainage``
+    (``Record.mirrored``), where it runs forwards: the record, ``x0``, the motion and the
+    track are in that coordinate, settlements and ``coverage`` in the line's chainage, so
+    passes in both directions fit one settlement. Build with ``Experiment.from_record``.
     """
 
     record: Record
@@ -109,12 +112,27 @@ class Experiment:
     filters: tuple = ()
     """The acquisition's filters (``acquisition.Filter``), applied to the model as the record
     had them; they need a uniformly sampled record."""
+    mirror: float | None = None
+    """m: a pass towards decreasing chainage, run in the model's coordinate ``x = mirror -
+    chainage``; None: one towards increasing chainage, ``x`` the chainage."""
 
     @classmethod
     def from_record(cls, record, *, speed=None, x0=None, track=None, vehicle=None, modes=None,
                     dt=DEFAULT_DT, contact=None, sensor_offset=0.0, sensor_car=0, band=None,
-                    irregularity=None, acceleration=None, bias=None, filters=()):
+                    irregularity=None, acceleration=None, bias=None, filters=(), mirror=None):
+        """The experiment of ``record``. A record whose positions fall is a pass towards
+        decreasing chainage, mirrored about ``mirror`` (m; default its first plus its last
+        position, which keeps the model on the stretch of track the record covers: the
+        track, and a given ``x0`` (chainage), are then in the mirrored coordinate)."""
         track = Track() if track is None else track
+        if record.runs_backwards:
+            if mirror is None:
+                mirror = float(record.position[0] + record.position[-1])
+            record = record.mirrored(float(mirror))
+            x0 = None if x0 is None else float(mirror) - float(x0)
+        elif mirror is not None:
+            raise ValueError(f"mirror: {record.source}'s positions rise (a pass towards "
+                             "increasing chainage); only a pass whose positions fall is mirrored")
         vehicle = Vehicle() if vehicle is None else vehicle
         if not isinstance(vehicle, AbstractVehicle):
             raise ValueError(f"vehicle must be an AbstractVehicle (a Vehicle or a Train); got "
@@ -161,7 +179,8 @@ class Experiment:
                   dt=float(dt), contact=SmoothContact() if contact is None else contact,
                   sensor_offset=sensor_offset, sensor_car=int(sensor_car), band=band,
                   irregularity=irregularity,
-                  acceleration=acc, jerk=jerk, bias=bias, filters=filters)
+                  acceleration=acc, jerk=jerk, bias=bias, filters=filters,
+                  mirror=None if mirror is None else float(mirror))
         exp._check_on_track()
         return exp
 
@@ -178,9 +197,17 @@ class Experiment:
         """(lo, hi) m: the stretch every wheelset crosses during the record.
 
         A settlement inside it is entered by the leading wheelset after the first
-        sample and left by the rear one before the last.
+        sample and left by the rear one before the last. In the line's chainage (for a
+        mirrored pass too).
         """
-        return self.x0, self.position_at(float(self.record.elapsed[-1])) - self._rear_offset
+        lo = self.x0
+        hi = float(self.position_at(float(self.record.elapsed[-1]))) - self._rear_offset
+        return (lo, hi) if self.mirror is None else (self.mirror - hi, self.mirror - lo)
+
+    def chainage(self, x: RealArrayLike) -> RealArrayLike:
+        """The line's chainage (m) of the model's ``x`` (m), or the model's ``x`` of a
+        chainage: the same map both ways (a mirror is its own inverse)."""
+        return x if self.mirror is None else self.mirror - x
 
     def position_at(self, t: RealArrayLike) -> jax.Array:
         """m, the leading wheelset at ``t`` s after the first sample."""
@@ -267,7 +294,8 @@ class Experiment:
                      modes=self.modes, dt=self.dt, duration=steps * self.dt, band=self.band,
                      sensor_car=self.sensor_car,
                      rate=1.0 if self.band is None and not self.filters else self.rate,
-                     filters=self.filters)
+                     filters=self.filters, about=f(0.0 if self.mirror is None else self.mirror),
+                     mirrored=self.mirror is not None)
 
     @property
     def rate(self) -> float:
@@ -342,6 +370,7 @@ class Pass:
     measured: jnp.ndarray  # (values,) m/s^2, band-passed if asked, channel after channel
     power: jnp.ndarray  # mean(measured^2) with the bias terms out, the loss's normaliser
     bias_basis: jnp.ndarray  # (values, bias terms) orthonormal: what the comparison profiles out
+    about: jnp.ndarray = 0.0  # m, a mirrored pass's model x = about - chainage
     modes: ModeCounts = static(None)
     dt: float = static(DEFAULT_DT)
     duration: float = static(1.0)  # s the model runs
@@ -349,9 +378,12 @@ class Pass:
     rate: float = static(1.0)  # Hz, for the band-pass and the filters
     sensor_car: int = static(0)
     filters: tuple = static(())  # the acquisition's (acquisition.Filter)
+    mirrored: bool = static(False)  # a pass towards decreasing chainage (Experiment.mirror)
 
 
 def _scenario(d: Pass, settlement) -> Scenario:
+    if d.mirrored:  # the settlement in the line's chainage, as the mirrored pass meets it
+        settlement = MirroredSettlement(settlement, d.about)
     return Scenario(d.track, d.vehicle, settlement, speed=d.speed, contact=d.contact,
                     irregularity=d.irregularity, x0=d.x0, acceleration=d.acceleration,
                     jerk=d.jerk)

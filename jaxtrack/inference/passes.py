@@ -22,6 +22,12 @@ covariance is ``R = Re(F F^H)``. For one pass at constant speed this is the sing
 record's model (``noise.irregularity_response_psd`` on its frequency grid ``f = v
 kappa``); for two it correlates the passes where they ran over the same rail.
 
+A pass towards decreasing chainage ``X`` runs forwards in its mirror ``x = mirror - X``
+(``Experiment.mirror``), over the rail ``z(mirror - x)``: every wave runs the other way
+under it, and since ``Re(c e^{-i w t})`` answers ``Re(c conj(H) e^{-i w t})``, its rows
+are ``conj(G_pc) exp(2 pi i kappa X_p(t_i)) sqrt(S_x dkappa)`` in its chainage: passes
+in opposite directions correlate where they ran over the same rail, as passes in one do.
+
 How well the passes are aligned enters as well: a pass whose positions are off by a
 constant ``delta_p ~ N(0, s_p^2)`` (its smoothed positions' standard deviation,
 ``Record.position_std``) sees ``z(x + delta_p)``, and averaged over the offsets each
@@ -34,9 +40,8 @@ within): one irregularity level (one track), one sensor noise level (one kind of
 accelerometer), the bias and drift each pass's own (``bias.pass_basis``).
 
 What it leaves out: each pass's speed changes within the record in the transfer
-function (its mean speed serves; the positions carry the rest), passes in opposite
-directions (every pass's positions must increase along the one model track), and a
-settlement grown between passes (the network's business).
+function (its mean speed serves; the positions carry the rest), and a settlement grown
+between passes (the network's business).
 """
 
 from __future__ import annotations
@@ -79,7 +84,11 @@ def pass_rows(exp, kappa, dk, *, transfer=None):
     if exp.filters:
         G = G * response(exp.filters, v * kappa, exp.rate)[:, None]
     G = G * np.sqrt(1e-6 * chinese_hsr_psd(kappa) * dk)[:, None]  # mm^2 m -> m^2 m
-    x = np.asarray(exp.position_at(np.asarray(exp.record.elapsed)), float)
+    if exp.mirror is not None:
+        # the pass meets the rail z(mirror - x): each wave runs the other way under it, and
+        # Re(c e^{-i w t}) answers Re(c conj(H) e^{-i w t}) (module docstring)
+        G = np.conj(G)
+    x = np.asarray(exp.chainage(exp.position_at(np.asarray(exp.record.elapsed))), float)
     phase = np.exp(2j * np.pi * x[:, None] * kappa[None, :])  # (n, n_kappa)
     return (G.T[:, None, :] * phase[None, :, :]).reshape(-1, kappa.size)
 

@@ -150,6 +150,20 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
     say = progress if progress is not None else (lambda *a, **k: None)
     vehicle = Vehicle() if vehicle is None else vehicle
     track = Track(n_slabs=SCAN_SLABS) if track is None else track
+    if record.runs_backwards:
+        # a pass towards decreasing chainage: scanned in its mirror, where it runs forwards,
+        # over the slabs mirrored with it; what it found put back in chainage
+        about = float(record.position[0] + record.position[-1])
+        say(f"scan: {record.source} runs towards decreasing chainage: scanned in its mirror "
+            f"x = {about:.6g} m - chainage")
+        return _in_chainage(scan(
+            record.mirrored(about), vehicle=vehicle,
+            track=track.with_joint_at(about - track.x_start), modes=modes, dt=dt,
+            contact=contact, sensor_offset=sensor_offset, sensor_car=sensor_car,
+            wavelengths=wavelengths, false_alarm_rate=false_alarm_rate,
+            calibration_km=calibration_km, profile=profile, key=key,
+            fit_detections=fit_detections, bias=bias, filters=filters, progress=progress),
+            about)
     modes = track.default_modes() if modes is None else modes
     contact = SmoothContact() if contact is None else contact
     key = jax.random.PRNGKey(0) if key is None else key
@@ -290,6 +304,29 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
                       found.wavelength, limit, float(false_alarm_rate),
                       [found.found[i].fit for i in order], noise, list(line.gaps), info,
                       model)
+
+
+def _in_chainage(result: ScanResult, about: float) -> ScanResult:
+    """A scan of a mirrored record (``Record.mirrored(about)``) in the line's chainage: every
+    position ``about - x``, the detections and the statistic in rising chainage; the fits
+    stay in the mirror they ran in (``info["mirror_m"]``)."""
+    def back(v):
+        return None if v is None else about - v
+
+    order = np.argsort([-d["centre_m"] for d in result.detections], kind="stable")
+    rows = [dict(result.detections[i]) for i in order]
+    for row in rows:
+        row["centre_m"], row["leftover_centre_m"] = (back(row["centre_m"]),
+                                                     back(row["leftover_centre_m"]))
+    merged = [{**q, "centre_m": back(q["centre_m"]),
+               "detection_centre_m": back(q["detection_centre_m"])}
+              for q in result.info["merged_peaks"]]
+    info = {**result.info, "merged_peaks": merged, "direction": "decreasing chainage",
+            "mirror_m": about}
+    return dataclasses.replace(result, detections=rows, position=about - result.position[::-1],
+                               statistic=result.statistic[::-1],
+                               wavelength=result.wavelength[::-1],
+                               fits=[result.fits[i] for i in order], info=info)
 
 
 def _check_record(record: Record):

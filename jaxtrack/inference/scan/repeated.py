@@ -27,8 +27,8 @@ settlements they share, and each settlement fitted once over every pass that ran
    left empty).
 
 What it leaves out: a settlement that only the joint statistic finds within a window's
-reach of a detected one; passes in opposite directions (every pass's positions must
-increase); a pass's offset that changes along the record, beyond what each settlement's
+reach of a detected one; passes towards decreasing chainage (refused: ``scan`` scans
+each, ``fit`` fits passes in both directions together); a pass's offset that changes along the record, beyond what each settlement's
 own fit estimates there; a settlement grown between passes (the network's business).
 """
 
@@ -135,6 +135,13 @@ def scan_passes(records: Sequence[Record], *, false_alarm_rate: float | None = N
     if profile != "cosine":
         raise ValueError("scan_passes fits each settlement with one cosine over the passes "
                          f"(their offsets estimated with it); got profile {profile!r}")
+    backwards = [rec.source for rec in records if rec.runs_backwards]
+    if backwards:
+        raise ValueError(f"scan_passes: {', '.join(backwards)} run(s) towards decreasing "
+                         "chainage; the passes' joint statistic and fits take every pass one "
+                         "way: scan each pass with scan() (a pass the other way is scanned in "
+                         "its mirror), and fit settlements over passes in both directions "
+                         "with fit()")
     rate = DEFAULT_FALSE_ALARM_RATE if false_alarm_rate is None else float(false_alarm_rate)
     km = settings.get("calibration_km", DEFAULT_CALIBRATION_KM)
     tests = K + 1 if joint else K  # the passes' own statistics and the joint one
