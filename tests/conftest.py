@@ -136,7 +136,8 @@ def pytest_sessionfinish(session):
 # and the scans last, and one worker ran them alone while the other idled): the longest
 # first, so that the short ones even out the end.
 HEAVY_FIRST = ("test_notebooks.py", "test_inverse.py", "test_scan_free_form.py",
-               "test_scan.py", "test_scan_passes.py", "test_gradients.py", "test_channels.py",
+               "test_scan.py", "test_scan_passes.py", "test_bootstrap.py", "test_directions.py",
+               "test_gradients.py", "test_channels.py",
                "test_noise.py", "test_passes.py", "test_scenario.py", "test_cli.py",
                "test_sweep.py", "test_dynamics.py", "test_line.py")
 
