@@ -2,7 +2,8 @@
 passes K, and whether they are honest, measured in one run.
 
     python benchmarks/bench_passes.py [--draws 60] [--full-fits 4] [--additive]
-                                      [--amplitude-mm 10] [--align-draws 0]
+                                      [--amplitude-mm 10] [--align-draws 0] [--bootstrap 0]
+                                      [--passes 1,2,4]
 
 Twin passes (coarse resolution, a 10 mm / 12 m cosine at 40 m, 5 % of the first pass's
 clean RMS as white sensor noise) at 300, 330, 315 and 345 km/h, each draw of the Chinese
@@ -20,7 +21,9 @@ Printed per K and treatment: each parameter's stated std (the same for every dra
 linearised GLS's does not depend on the data), the spread of the estimates over the
 draws (their std), and the share of draws whose estimate lies within +-2 stated stds of
 the truth with its binomial 95 % interval (Wilson): an honest std covers about 95 %.
-Then ``--full-fits`` draws fitted by ``fit`` itself (levels estimated, LM from a start
+With ``--bootstrap M``, a third treatment: the shared model's estimates against the
+standard deviations of a linearised parametric bootstrap (``inference.bootstrap``: M fresh
+rails under every pass at the truth, the full model). Then ``--full-fits`` draws fitted by ``fit`` itself (levels estimated, LM from a start
 off the truth) at K = 2, shared, beside the linearised estimate; with ``--align-draws``,
 that many draws' second pass located 0.1-1.5 m short and lined up by ``fit(align=True)``,
 the offsets' errors against their stds; wall times, compile time and peak memory.
@@ -28,7 +31,6 @@ the offsets' errors against their stds; wall times, compile time and peak memory
 
 import argparse
 import dataclasses
-import math
 import resource
 import time
 
@@ -38,7 +40,10 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
+from _stats import wilson  # noqa: E402
+
 import jaxtrack as jt  # noqa: E402
+from jaxtrack.inference.bootstrap import bootstrap  # noqa: E402
 from jaxtrack.inference.covariance import jointly, per_pass, whitener  # noqa: E402
 from jaxtrack.inference.noise import noise_model_for  # noqa: E402
 from jaxtrack.inference.passes import shared_noise_model  # noqa: E402
@@ -95,13 +100,6 @@ def _jacobian_and_prediction(e, truth):
     return np.asarray(jax.jacfwd(predict)(p)), np.asarray(predict(p))
 
 
-def _wilson(k, n, z=1.96):
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return centre - half, centre + half
-
-
 def _alignment(draws, truth):
     """The second pass of each draw located 0.1-1.5 m short (a chainage offset): fitted with
     the first, lined up (``fit(align=True)``); the offsets' errors against their stds."""
@@ -126,7 +124,7 @@ def _alignment(draws, truth):
               f"{seconds[-1]:.0f} s")
     err, std = np.array(err), np.array(std)
     k = int(np.sum(np.abs(err) <= 2 * std))
-    lo, hi = _wilson(k, err.size)
+    lo, hi = wilson(k, err.size)
     print(f"  offset error: RMS {np.sqrt(np.mean(err**2)):.3f} m, largest {np.max(np.abs(err)):.3f}"
           f" m, within 0.3 m {int(np.sum(np.abs(err) <= 0.3))} of {err.size}; median std "
           f"{np.median(std):.3f} m; within +-2 std {100 * k / err.size:.0f} % "
@@ -144,6 +142,11 @@ def main():
     ap.add_argument("--amplitude-mm", type=float, default=10.0)
     ap.add_argument("--align-draws", type=int, default=0,
                     help="draws whose second pass is located short and lined up by the fit")
+    ap.add_argument("--passes", default="1,2,4",
+                    help="the K to print, a comma list of 1, 2 and 4 (default all)")
+    ap.add_argument("--bootstrap", type=int, default=0,
+                    help="rails of a linearised parametric bootstrap at the truth "
+                         "(inference.bootstrap) for the shared model's stds; 0: none")
     args = ap.parse_args()
     truth = np.array([1e-3 * args.amplitude_mm, *WAVE])
     jax.monitoring.register_event_duration_secs_listener(_on_event)
@@ -165,13 +168,19 @@ def main():
     print(f"noise models built in {t_models:.0f} s\n")
     print(f"{'K':>2s} {'noise model':12s} " + " ".join(
         f"{n + ' std':>16s} {'spread':>7s} {'+-2 std cover':>20s}" for n in NAMES))
-    for K in (1, 2, 4):
-        for name in ("shared", "independent"):
-            weigh = (jointly(shared[K]) if name == "shared"
-                     else per_pass([whitener(m) for m in singles[:K]]))
+    boot_s = 0.0
+    for K in sorted({int(k) for k in args.passes.split(",")} & {1, 2, 4}):
+        for name in ("shared", "independent") + (("bootstrap",) if args.bootstrap else ()):
+            weigh = (per_pass([whitener(m) for m in singles[:K]]) if name == "independent"
+                     else jointly(shared[K]))
             Jw = weigh(list(J[:K]))
             cov = np.linalg.inv(Jw.T @ Jw)
             std = np.sqrt(np.diag(cov))
+            if name == "bootstrap":  # the shared model's estimates, the bootstrap's stds
+                t = time.perf_counter()
+                std = bootstrap(draws[0][:K], PROFILE, truth, shared[K], draws=args.bootstrap,
+                                key=jax.random.PRNGKey(77)).std
+                boot_s += time.perf_counter() - t
             est = []
             for passes in draws:
                 r = [m - np.asarray(e.measured) for m, e in zip(model, passes[:K])]
@@ -181,12 +190,14 @@ def main():
             cells = []
             for j in range(3):
                 k = int(inside[:, j].sum())
-                lo, hi = _wilson(k, len(draws))
+                lo, hi = wilson(k, len(draws))
                 cells.append(f"{UNITS[j] * std[j]:16.3g} {UNITS[j] * est[:, j].std(ddof=1):7.3g} "
                              f"{100 * k / len(draws):7.0f} % [{100 * lo:3.0f}-{100 * hi:3.0f} %]")
             print(f"{K:2d} {name:12s} " + " ".join(cells))
     print("\n(amplitude in mm, wavelength and centre in m; spread: the estimates' std over the "
-          "draws)")
+          "draws" + (f"; bootstrap: the shared model's estimates, the stds of a bootstrap of "
+                     f"{args.bootstrap} fresh rails at the truth, {boot_s:.0f} s in all"
+                     if args.bootstrap else "") + ")")
     if args.full_fits:
         print("\nfull fits at K = 2, shared (levels estimated, LM from 8 mm / 14 m / 41 m):")
         for passes in draws[:args.full_fits]:

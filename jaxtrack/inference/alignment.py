@@ -42,7 +42,7 @@ def moved_by(passes, offsets):
     out = [passes[0]]
     for e, o in zip(passes[1:], offsets):
         moved = dataclasses.replace(e, x0=e.x0 + (-1.0 if e.mirror is not None else 1.0) * float(o))
-        moved._check_on_track()
+        moved.check_on_track()
         out.append(moved)
     return tuple(out)
 

@@ -181,7 +181,7 @@ class Experiment:
                   irregularity=irregularity,
                   acceleration=acc, jerk=jerk, bias=bias, filters=filters,
                   mirror=None if mirror is None else float(mirror))
-        exp._check_on_track()
+        exp.check_on_track()
         return exp
 
     @property
@@ -218,7 +218,8 @@ class Experiment:
         """(lowest, highest) m/s of the leading wheelset over the record."""
         return speed_range(self.record.elapsed, self.speed, self.acceleration, self.jerk)
 
-    def _check_on_track(self):
+    def check_on_track(self) -> None:
+        """Raise unless the model runs on its track, moving forward, throughout the record."""
         plan = plan_run(self.track, self.vehicle, x0=self.x0, speed=self.speed, dt=self.dt,
                         duration=self.duration, check=False, acceleration=self.acceleration,
                         jerk=self.jerk).check_start()
