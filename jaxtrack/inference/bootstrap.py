@@ -49,6 +49,9 @@ __all__ = ["Bootstrap", "bootstrap", "DEFAULT_DRAWS"]
 
 DEFAULT_DRAWS = 64  # rails: a standard deviation to +-9 % (1 / sqrt(2 x 64))
 _RAIL_DX = 0.1  # m, the drawn rail's grid: 20 points on the band's shortest wave (2 m)
+# rails run at once: the per-step work in larger array operations (a sweep's batch of 16
+# runs at 0.37 of single calls' time per case on this 2-core machine, docs/benchmarks.md)
+_BATCH = 16
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,37 +110,49 @@ def bootstrap(exp, profile, params, noise, *, draws: int = DEFAULT_DRAWS,
     level = [(models[0] if len(models) == 1 else models[k]) for k in range(len(passes))]
     flat = UniformSettlement(0.0)
     layouts = [e.as_pass() for e in passes]
-    steps = []
-    for d in range(draws):
-        k_rail, k_sensor = jax.random.split(jax.random.fold_in(key, d))
-        a, b = np.asarray(jax.random.normal(k_rail, (2, kappa.size)))
-        rail = a @ cos + b @ sin  # Re sum sqrt(S dkappa) (a - ib) exp(2 pi i kappa x)
-        residuals = []
-        for j, (pd, F, m, nm) in enumerate(zip(layouts, rows, base, level)):
-            root = math.sqrt(max(nm.irregularity_scale, 0.0))
-            # the rail's response at the fitted settlement less the unsettled track's, both
-            # started from rest on it (their start transients cancel): what the settlement
-            # changes in the response; and the unsettled track's stationary response, linear
-            # (a mirrored pass reads the rail backwards, from the grid's far end)
-            seen, x0 = ((rail, lo) if passes[j].mirror is None
-                        else (rail[::-1], float(passes[j].chainage(x[-1]))))
-            settled = (np.asarray(_run(pd, root * seen, settlement, x0=x0))
-                       - np.asarray(_run(pd, root * seen, flat, x0=x0)))
-            linear = root * (F.real @ a + F.imag @ b)
-            sensor = nm.sensor_std * np.asarray(jax.random.normal(
-                jax.random.fold_in(k_sensor, j), m.shape))
-            residuals.append(m - (settled + linear + sensor))
-        steps.append(-cov0 @ (Jw.T @ weigh(residuals)))
-    steps = np.array(steps)
+    keys = [jax.random.split(jax.random.fold_in(key, d)) for d in range(draws)]
+    a, b = np.moveaxis(np.array([np.asarray(jax.random.normal(k_rail, (2, kappa.size)))
+                                 for k_rail, _ in keys]), 1, 0)  # (draws, n_kappa) each
+    rails = a @ cos + b @ sin  # Re sum sqrt(S dkappa) (a - ib) exp(2 pi i kappa x), per draw
+    residuals = []
+    for j, (e, pd, F, m, nm) in enumerate(zip(passes, layouts, rows, base, level)):
+        root = math.sqrt(max(nm.irregularity_scale, 0.0))
+        # the rail's response at the fitted settlement less the unsettled track's, both
+        # started from rest on it (their start transients cancel): what the settlement
+        # changes in the response; and the unsettled track's stationary response, linear
+        # (a mirrored pass reads the rail backwards, from the grid's far end)
+        seen, x0 = ((rails, lo) if e.mirror is None
+                    else (rails[:, ::-1], float(e.chainage(x[-1]))))
+        settled = (_batched(pd, root * seen, settlement, x0)
+                   - _batched(pd, root * seen, flat, x0))
+        linear = root * (a @ F.real.T + b @ F.imag.T)
+        sensor = nm.sensor_std * np.array([np.asarray(jax.random.normal(
+            jax.random.fold_in(k_sensor, j), m.shape)) for _, k_sensor in keys])
+        residuals.append((m[None, :] - (settled + linear + sensor)).T)  # (values, draws)
+    steps = (-cov0 @ (Jw.T @ weigh(residuals))).T
     cov = np.cov(steps, rowvar=False)
     return Bootstrap(cov, np.sqrt(np.diag(cov)), steps, np.sqrt(np.diag(cov0)))
 
 
+def _batched(d, rails, settlement, x0) -> np.ndarray:
+    """(draws, values): the pass's model records over ``rails`` (draws, grid), ``_BATCH`` at
+    a time (the last batch padded, so every batch runs one program)."""
+    out = []
+    for k in range(0, rails.shape[0], _BATCH):
+        chunk = rails[k:k + _BATCH]
+        pad = np.concatenate([chunk, np.repeat(chunk[-1:], _BATCH - chunk.shape[0], axis=0)])
+        out.append(np.asarray(_runs(d, jnp.asarray(pad), settlement, x0=x0))[:chunk.shape[0]])
+    return np.concatenate(out)
+
+
 @functools.partial(jax.jit, static_argnames=("x0",))
-def _run(d, values, settlement, x0):
-    """The pass's model record over a rail on the bootstrap's grid from ``x0`` (on the rail
-    it knows, where it knows one): one program per pass layout, for every draw."""
-    rail = Irregularity(values, x0=x0, dx=_RAIL_DX)
-    if d.irregularity is not None:
-        rail = IrregularitySum((d.irregularity, rail))
-    return predict(dataclasses.replace(d, irregularity=rail), settlement)
+def _runs(d, values, settlement, x0):
+    """The pass's model records over a batch of rails on the bootstrap's grid from ``x0``
+    (on the rail it knows, where it knows one): one program per pass layout."""
+    def run(v):
+        rail = Irregularity(v, x0=x0, dx=_RAIL_DX)
+        if d.irregularity is not None:
+            rail = IrregularitySum((d.irregularity, rail))
+        return predict(dataclasses.replace(d, irregularity=rail), settlement)
+
+    return jax.vmap(run)(values)
