@@ -144,6 +144,14 @@ class Record:
         (``mirrored``)."""
         return self.position is not None and bool(self.position[-1] < self.position[0])
 
+    @property
+    def mirror_point(self) -> float:
+        """m, the default mirror of a pass towards decreasing chainage: its first plus its
+        last position, so that ``mirrored`` keeps it on the stretch of line it covers."""
+        if self.position is None:
+            raise ValueError(f"{self.source} has no position_m column to mirror")
+        return float(self.position[0] + self.position[-1])
+
     def mirrored(self, about: float) -> Record:
         """This record with its positions ``about - position_m`` (m): a pass towards
         decreasing chainage in the mirrored coordinate in which it runs forwards (the

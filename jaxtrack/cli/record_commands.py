@@ -121,7 +121,7 @@ def _track_for(record, track, joint):
     them (``--joint-m``, or the layout's own from ``x_start``)."""
     if not record.runs_backwards:
         return track
-    about = float(record.position[0] + record.position[-1])
+    about = record.mirror_point
     return track.with_joint_at(about - (track.x_start if joint is None else joint))
 
 

@@ -127,7 +127,7 @@ class Experiment:
         track = Track() if track is None else track
         if record.runs_backwards:
             if mirror is None:
-                mirror = float(record.position[0] + record.position[-1])
+                mirror = record.mirror_point
             record = record.mirrored(float(mirror))
             x0 = None if x0 is None else float(mirror) - float(x0)
         elif mirror is not None:

@@ -153,7 +153,7 @@ def scan(record: Record, *, vehicle: AbstractVehicle | None = None, track: Track
     if record.runs_backwards:
         # a pass towards decreasing chainage: scanned in its mirror, where it runs forwards,
         # over the slabs mirrored with it; what it found put back in chainage
-        about = float(record.position[0] + record.position[-1])
+        about = record.mirror_point
         say(f"scan: {record.source} runs towards decreasing chainage: scanned in its mirror "
             f"x = {about:.6g} m - chainage")
         return _in_chainage(scan(
